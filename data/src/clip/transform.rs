@@ -1,0 +1,479 @@
+//! One frame into network input: per-clip augmentation (a 360° roll, a mirror, colour jitter),
+//! the 360° horizontal extension (the leftmost columns repeated on the right), resampling to
+//! the input size, ImageNet normalisation into a CHW `f32` buffer, and the matching targets
+//! (boxes cloned across the seam under the same identity, normalised cxcywh).
+//!
+//! Geometry and resampling are one pass: each output pixel is a filtered sum of source pixels
+//! found through the column map (roll, mirror, wrap), so the extended image is never built.
+
+use image::RgbImage;
+
+use super::{AugmentConfig, ClipConfig};
+use crate::error::{DataError, Result};
+use crate::geometry::BBox;
+use crate::rng::Rng;
+use crate::sequence::Annotation;
+
+/// ImageNet channel means on the 0–255 scale (RGB), as the reference pipeline uses.
+pub const IMAGENET_MEAN: [f32; 3] = [123.675, 116.28, 103.53];
+/// ImageNet channel standard deviations on the 0–255 scale (RGB).
+pub const IMAGENET_STD: [f32; 3] = [58.395, 57.12, 57.375];
+
+/// The augmentation of one clip, identical for all its frames.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Augmentation {
+    /// The panorama is rotated by `roll · W` columns (rounded down): augmented column `j`
+    /// shows column `j + roll · W` (mod W) of the possibly mirrored panorama. In `[0, 1)`.
+    pub roll: f64,
+    /// Mirror left–right.
+    pub flip: bool,
+    /// Brightness multiplier (1 = unchanged).
+    pub brightness: f32,
+    /// Contrast multiplier about mid-grey (1 = unchanged).
+    pub contrast: f32,
+    /// Saturation multiplier (1 = unchanged, 0 = grey).
+    pub saturation: f32,
+}
+
+impl Augmentation {
+    /// No change.
+    pub const IDENTITY: Self = Self { roll: 0.0, flip: false, brightness: 1.0, contrast: 1.0, saturation: 1.0 };
+
+    /// Draws an augmentation.
+    pub fn sample(rng: &mut Rng, config: &AugmentConfig) -> Self {
+        let jitter = |rng: &mut Rng, amount: f32| 1.0 + amount * (2.0 * rng.unit() as f32 - 1.0);
+        Self {
+            roll: if config.roll { rng.unit() } else { 0.0 },
+            flip: rng.chance(config.flip_prob),
+            brightness: jitter(rng, config.brightness),
+            contrast: jitter(rng, config.contrast),
+            saturation: jitter(rng, config.saturation),
+        }
+    }
+
+    /// The box in the augmented panorama, left edge wrapped into `[0, W)`.
+    pub fn apply_to_box(&self, b: BBox, width: u32) -> BBox {
+        let w = f64::from(width);
+        let x = if self.flip { w - b.x - b.w } else { b.x };
+        BBox { x: x - f64::from(self.roll_columns(width)), ..b }.wrapped(w)
+    }
+
+    /// The roll in whole columns of a panorama `width` wide.
+    pub fn roll_columns(&self, width: u32) -> u32 {
+        ((self.roll * f64::from(width)).floor() as u32).min(width.saturating_sub(1))
+    }
+
+    /// Source column under the centre of augmented column `j` (any integer; wraps).
+    fn source_column(&self, j: i64, width: u32) -> u32 {
+        let w = i64::from(width);
+        let k = (j + i64::from(self.roll_columns(width))).rem_euclid(w);
+        (if self.flip { w - 1 - k } else { k }) as u32
+    }
+}
+
+/// A network-ready frame: a CHW image and its targets.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClipFrame {
+    /// `3 × height × width` values, channel-major (R, G, B planes), ImageNet-normalised.
+    pub image: Vec<f32>,
+    /// Targets in the extended, resized image.
+    pub targets: Vec<Target>,
+    /// Frame number as the data set writes it.
+    pub number: u32,
+    /// Seconds since the start of the sequence.
+    pub timestamp: f64,
+}
+
+/// One training target.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Target {
+    /// Track identity (a seam clone carries the identity of its original).
+    pub id: u64,
+    /// `[cx, cy, w, h]`, normalised by the extended image's width and height, in `[0, 1]`.
+    pub cxcywh: [f32; 4],
+    /// Visible fraction of the object.
+    pub visibility: f32,
+    /// `true` for the copy of a box made by the 360° extension (the piece at the left edge of a
+    /// box crossing the seam, or the repeat of a box inside the extension).
+    pub is_clone: bool,
+}
+
+/// Filter taps of every output row or column, stored flat: output `o` uses
+/// `taps[start[o]..start[o + 1]]`, pairs of source index and weight summing to 1.
+#[derive(Debug, Clone)]
+struct Taps {
+    start: Vec<usize>,
+    taps: Vec<(u32, f32)>,
+}
+
+impl Taps {
+    fn of(&self, o: usize) -> &[(u32, f32)] {
+        &self.taps[self.start[o]..self.start[o + 1]]
+    }
+
+    /// The source of each output when every output copies exactly one source sample.
+    fn single_sources(&self) -> Option<impl Iterator<Item = usize> + '_> {
+        let single = self.start.windows(2).all(|w| w[1] == w[0] + 1) && self.taps.iter().all(|t| t.1 == 1.0);
+        single.then(|| self.taps.iter().map(|t| t.0 as usize))
+    }
+
+    /// `dst[o] = Σ weight · sample(index)` over the taps of each output `o`.
+    fn apply(&self, dst: &mut [[f32; 3]], sample: impl Fn(usize) -> [f32; 3]) {
+        for (o, d) in dst.iter_mut().enumerate() {
+            let mut acc = [0f32; 3];
+            for &(c, wt) in self.of(o) {
+                let s = sample(c as usize);
+                acc = [acc[0] + wt * s[0], acc[1] + wt * s[1], acc[2] + wt * s[2]];
+            }
+            *d = acc;
+        }
+    }
+}
+
+/// Colour jitter and ImageNet normalisation of one pixel.
+struct Normaliser {
+    jitter: bool,
+    saturation: f32,
+    gain: f32,
+    offset: f32,
+    scale: [f32; 3],
+    shift: [f32; 3],
+}
+
+impl Normaliser {
+    fn apply(&self, rgb: [f32; 3]) -> [f32; 3] {
+        let rgb = if self.jitter {
+            let grey = 0.299 * rgb[0] + 0.587 * rgb[1] + 0.114 * rgb[2];
+            rgb.map(|v| ((grey + self.saturation * (v - grey)) * self.gain + self.offset).clamp(0.0, 255.0))
+        } else {
+            rgb
+        };
+        [0, 1, 2].map(|c| rgb[c] * self.scale[c] + self.shift[c])
+    }
+}
+
+/// The resampling plan for one source size, output size and augmentation.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    source: (u32, u32),
+    extended_width: u32,
+    out: (usize, usize),
+    columns: Taps,
+    rows: Taps,
+    augmentation: Augmentation,
+}
+
+impl Plan {
+    /// A plan for `width`×`height` sources under `config` and `augmentation`; an empty source
+    /// or output size is an error.
+    pub fn new(config: &ClipConfig, width: u32, height: u32, augmentation: Augmentation) -> Result<Self> {
+        let (out_h, out_w) = (config.input_height, config.input_width);
+        if width == 0 || height == 0 || out_h == 0 || out_w == 0 {
+            let m = format!("cannot resample {width}x{height} images to {out_w}x{out_h}");
+            return Err(DataError::invalid("clip pipeline", m));
+        }
+        let extended_width = extended_width(config, width);
+        let columns = taps(extended_width, out_w, |j| augmentation.source_column(j, width));
+        let rows = taps(height, out_h, |j| j.clamp(0, i64::from(height) - 1) as u32);
+        Ok(Self { source: (width, height), extended_width, out: (out_h, out_w), columns, rows, augmentation })
+    }
+
+    /// Width of the panorama after the 360° extension.
+    pub fn extended_width(&self) -> u32 {
+        self.extended_width
+    }
+
+    /// Resamples `image` into a normalised CHW buffer; an image of another size than the
+    /// plan's is an error.
+    pub fn image(&self, image: &RgbImage) -> Result<Vec<f32>> {
+        let (w, h) = self.source;
+        if image.dimensions() != (w, h) {
+            let m = format!("image is {}x{}, the plan is for {w}x{h}", image.width(), image.height());
+            return Err(DataError::invalid("clip pipeline", m));
+        }
+        let (out_h, out_w) = self.out;
+        let plane = out_h * out_w;
+        let mut out = vec![0f32; 3 * plane];
+        let (red, rest) = out.split_at_mut(plane);
+        let (green, blue) = rest.split_at_mut(plane);
+        let norm = self.normaliser();
+        let mut emit = |oy: usize, line: &[[f32; 3]]| {
+            let at = oy * out_w;
+            let planes = red[at..at + out_w].iter_mut().zip(&mut green[at..at + out_w]).zip(&mut blue[at..at + out_w]);
+            for (((r, g), b), px) in planes.zip(line) {
+                [*r, *g, *b] = norm.apply(*px);
+            }
+        };
+        let source_rows: Vec<&[[u8; 3]]> =
+            image.as_raw().chunks_exact(w as usize * 3).map(|row| row.as_chunks::<3>().0).collect();
+        let resample_row = |r: usize, dst: &mut [[f32; 3]]| {
+            let pixels = source_rows[r];
+            self.columns.apply(dst, |c| pixels[c].map(f32::from));
+        };
+        let mut line = vec![[0f32; 3]; out_w];
+        if let Some(picks) = self.rows.single_sources() {
+            // No vertical filtering (e.g. the paper preset's unscaled height): one pass per row.
+            for (oy, r) in picks.enumerate() {
+                resample_row(r, &mut line);
+                emit(oy, &line);
+            }
+            return Ok(out);
+        }
+        // Horizontal pass over every source row, then the vertical filter.
+        let mut rows = vec![[0f32; 3]; h as usize * out_w];
+        for (r, dst) in rows.chunks_exact_mut(out_w).enumerate() {
+            resample_row(r, dst);
+        }
+        for oy in 0..out_h {
+            line.fill([0.0; 3]);
+            for &(r, wt) in self.rows.of(oy) {
+                for (d, s) in line.iter_mut().zip(&rows[r as usize * out_w..(r as usize + 1) * out_w]) {
+                    *d = [d[0] + wt * s[0], d[1] + wt * s[1], d[2] + wt * s[2]];
+                }
+            }
+            emit(oy, &line);
+        }
+        Ok(out)
+    }
+
+    fn normaliser(&self) -> Normaliser {
+        let a = &self.augmentation;
+        let jitter = !(a.brightness == 1.0 && a.contrast == 1.0 && a.saturation == 1.0);
+        Normaliser {
+            jitter,
+            saturation: a.saturation,
+            // Contrast about mid-grey, then brightness: v ↦ ((v − 128)·c + 128)·b.
+            gain: a.contrast * a.brightness,
+            offset: 128.0 * (1.0 - a.contrast) * a.brightness,
+            scale: IMAGENET_STD.map(|s| 1.0 / s),
+            shift: [0, 1, 2].map(|c| -IMAGENET_MEAN[c] / IMAGENET_STD[c]),
+        }
+    }
+
+    /// Targets of `annotations`: each box augmented, then its pieces in the extended image
+    /// (the box itself, its repeat shifted by ±W where that lands in view), clipped to the
+    /// image; pieces narrower than `min_piece_width` source pixels are left out.
+    pub fn targets(&self, annotations: &[Annotation], config: &ClipConfig) -> Vec<Target> {
+        let (w, h) = (f64::from(self.source.0), f64::from(self.source.1));
+        let we = f64::from(self.extended_width);
+        let mut out = Vec::new();
+        for a in annotations.iter().filter(|a| a.visibility >= config.min_visibility) {
+            let b = self.augmentation.apply_to_box(a.bbox, self.source.0);
+            let (top, bottom) = (b.y.max(0.0), b.bottom().min(h));
+            if bottom <= top {
+                continue;
+            }
+            for shift in [0.0, -w, w] {
+                let (left, right) = ((b.x + shift).max(0.0), (b.right() + shift).min(we));
+                if right - left < config.min_piece_width {
+                    continue;
+                }
+                let cxcywh = [
+                    (0.5 * (left + right) / we) as f32,
+                    (0.5 * (top + bottom) / h) as f32,
+                    ((right - left) / we) as f32,
+                    ((bottom - top) / h) as f32,
+                ];
+                out.push(Target { id: a.id, cxcywh, visibility: a.visibility, is_clone: shift != 0.0 });
+            }
+        }
+        out
+    }
+}
+
+/// Width after the extension: `W + round(W · extend_fraction)`.
+pub fn extended_width(config: &ClipConfig, width: u32) -> u32 {
+    width + (f64::from(width) * config.extend_fraction).round() as u32
+}
+
+/// Triangle-filter taps from `src_len` source samples to `out_len` outputs; the filter widens
+/// with the down-scaling factor so shrinking averages rather than aliases. `index` maps a
+/// (possibly out-of-range) source position to a pixel.
+fn taps(src_len: u32, out_len: usize, index: impl Fn(i64) -> u32) -> Taps {
+    let scale = f64::from(src_len) / out_len as f64;
+    let radius = scale.max(1.0);
+    let mut start = Vec::with_capacity(out_len + 1);
+    let mut taps = Vec::new();
+    for o in 0..out_len {
+        start.push(taps.len());
+        let centre = (o as f64 + 0.5) * scale;
+        let first = (centre - radius - 0.5).floor() as i64;
+        let last = (centre + radius - 0.5).ceil() as i64;
+        let weights: Vec<(i64, f64)> = (first..=last)
+            .map(|j| (j, 1.0 - ((j as f64 + 0.5 - centre) / radius).abs()))
+            .filter(|&(_, wt)| wt > 1e-9)
+            .collect();
+        let sum: f64 = weights.iter().map(|w| w.1).sum();
+        taps.extend(weights.into_iter().map(|(j, wt)| (index(j), (wt / sum) as f32)));
+    }
+    start.push(taps.len());
+    Taps { start, taps }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use image::Rgb;
+
+    fn config(h: usize, w: usize, fraction: f64) -> ClipConfig {
+        ClipConfig {
+            input_height: h,
+            input_width: w,
+            extend_fraction: fraction,
+            min_piece_width: 1.0,
+            ..ClipConfig::small()
+        }
+    }
+
+    fn ann(x: f64, w: f64) -> Annotation {
+        Annotation { id: 9, bbox: BBox::new(x, 2.0, w, 4.0), visibility: 1.0 }
+    }
+
+    #[test]
+    fn identity_plan_normalises_exactly() {
+        let c = config(4, 8, 0.0);
+        let mut img = RgbImage::new(8, 4);
+        img.put_pixel(3, 1, Rgb([255, 0, 10]));
+        let out = Plan::new(&c, 8, 4, Augmentation::IDENTITY).unwrap().image(&img).unwrap();
+        assert_eq!(out.len(), 3 * 4 * 8);
+        let at = |ch: usize, y: usize, x: usize| out[ch * 32 + y * 8 + x];
+        assert!((at(0, 1, 3) - (255.0 - IMAGENET_MEAN[0]) / IMAGENET_STD[0]).abs() < 1e-5);
+        assert!((at(2, 1, 3) - (10.0 - IMAGENET_MEAN[2]) / IMAGENET_STD[2]).abs() < 1e-5);
+        assert!((at(1, 0, 0) - (0.0 - IMAGENET_MEAN[1]) / IMAGENET_STD[1]).abs() < 1e-5);
+    }
+
+    #[test]
+    fn extension_copies_the_leftmost_columns() {
+        // 8 wide + 25% = 10 columns, no resize: columns 8 and 9 repeat columns 0 and 1.
+        let c = config(2, 10, 0.25);
+        let img = RgbImage::from_fn(8, 2, |x, _| Rgb([x as u8 * 20, 0, 0]));
+        let plan = Plan::new(&c, 8, 2, Augmentation::IDENTITY).unwrap();
+        assert_eq!(plan.extended_width(), 10);
+        let out = plan.image(&img).unwrap();
+        let red = |x: usize| out[x] * IMAGENET_STD[0] + IMAGENET_MEAN[0];
+        for (x, want) in [(0, 0.0), (7, 140.0), (8, 0.0), (9, 20.0)] {
+            assert!((red(x) - want).abs() < 1e-3, "column {x}: {}", red(x));
+        }
+    }
+
+    #[test]
+    fn seam_box_yields_two_pieces_with_one_id() {
+        // Source 100 wide, extended to 110. A box from 95 to 105 (crossing the seam).
+        let c = config(10, 110, 0.1);
+        let plan = Plan::new(&c, 100, 10, Augmentation::IDENTITY).unwrap();
+        let t = plan.targets(&[ann(95.0, 10.0)], &c);
+        assert_eq!(t.len(), 2, "{t:?}");
+        assert!(t.iter().all(|t| t.id == 9));
+        let px = |t: &Target| (t.cxcywh[0] * 110.0 - t.cxcywh[2] * 55.0, t.cxcywh[2] * 110.0);
+        let (orig, clone) = (t.iter().find(|t| !t.is_clone).unwrap(), t.iter().find(|t| t.is_clone).unwrap());
+        assert!((px(orig).0 - 95.0).abs() < 1e-4 && (px(orig).1 - 10.0).abs() < 1e-4);
+        assert!((px(clone).0 - 0.0).abs() < 1e-4 && (px(clone).1 - 5.0).abs() < 1e-4);
+        // A box inside the leftmost columns is repeated in the extension.
+        let t = plan.targets(&[ann(2.0, 4.0)], &c);
+        assert_eq!(t.len(), 2);
+        let clone = t.iter().find(|t| t.is_clone).unwrap();
+        assert!((px(clone).0 - 102.0).abs() < 1e-4 && (px(clone).1 - 4.0).abs() < 1e-4);
+        // A box far from the seam stays single.
+        assert_eq!(plan.targets(&[ann(40.0, 4.0)], &c).len(), 1);
+    }
+
+    #[test]
+    fn augmented_targets_cover_the_object() {
+        // A red object crossing the seam; after roll, flip, extension and resize its pixels
+        // lie inside the target boxes, and the boxes are mostly red.
+        let (w, h) = (64u32, 16u32);
+        let object = ann(58.0, 10.0);
+        let img = RgbImage::from_fn(w, h, |x, y| {
+            let inside = !(4..58).contains(&x) && (2..6).contains(&y);
+            if inside { Rgb([255, 0, 0]) } else { Rgb([0, 0, 255]) }
+        });
+        for aug in [
+            Augmentation::IDENTITY,
+            Augmentation { roll: 20.0 / 64.0, ..Augmentation::IDENTITY },
+            Augmentation { roll: 5.0 / 64.0, flip: true, ..Augmentation::IDENTITY },
+        ] {
+            let c = config(16, 36, 0.125);
+            let plan = Plan::new(&c, w, h, aug).unwrap();
+            let out = plan.image(&img).unwrap();
+            let targets = plan.targets(&[object], &c);
+            let (ow, oh) = (36usize, 16usize);
+            for y in 0..oh {
+                for x in 0..ow {
+                    let r = out[y * ow + x] * IMAGENET_STD[0] + IMAGENET_MEAN[0];
+                    let inside = targets.iter().any(|t| {
+                        let (cx, cy, tw, th) = (
+                            t.cxcywh[0] * ow as f32,
+                            t.cxcywh[1] * oh as f32,
+                            t.cxcywh[2] * ow as f32,
+                            t.cxcywh[3] * oh as f32,
+                        );
+                        let (fx, fy) = (x as f32 + 0.5, y as f32 + 0.5);
+                        (fx - cx).abs() <= 0.5 * tw + 1.0 && (fy - cy).abs() <= 0.5 * th + 0.5
+                    });
+                    assert!(r < 40.0 || inside, "{aug:?}: red at ({x},{y}) outside {targets:?}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn colour_jitter_scales_about_mid_grey() {
+        let c = config(1, 1, 0.0);
+        let grey = RgbImage::from_pixel(1, 1, Rgb([100, 100, 100]));
+        let value = |aug: Augmentation| {
+            let out = Plan::new(&c, 1, 1, aug).unwrap().image(&grey).unwrap();
+            out[0] * IMAGENET_STD[0] + IMAGENET_MEAN[0]
+        };
+        let brighter = value(Augmentation { brightness: 1.2, ..Augmentation::IDENTITY });
+        assert!((brighter - 120.0).abs() < 1e-3, "{brighter}");
+        let flatter = value(Augmentation { contrast: 0.5, ..Augmentation::IDENTITY });
+        assert!((flatter - 114.0).abs() < 1e-3, "{flatter}");
+        let grey_stays = value(Augmentation { saturation: 0.0, ..Augmentation::IDENTITY });
+        assert!((grey_stays - 100.0).abs() < 1e-3, "{grey_stays}");
+    }
+
+    #[test]
+    fn size_mismatches_are_errors() {
+        let c = config(4, 8, 0.0);
+        assert!(Plan::new(&c, 0, 4, Augmentation::IDENTITY).is_err());
+        let plan = Plan::new(&c, 8, 4, Augmentation::IDENTITY).unwrap();
+        assert!(plan.image(&RgbImage::new(9, 4)).unwrap_err().to_string().contains("9x4"));
+    }
+
+    #[test]
+    fn vertical_downscaling_averages() {
+        let c = config(2, 3, 0.0);
+        let img = RgbImage::from_fn(3, 4, |_, y| if y % 2 == 0 { Rgb([200, 200, 200]) } else { Rgb([0, 0, 0]) });
+        let out = Plan::new(&c, 3, 4, Augmentation::IDENTITY).unwrap().image(&img).unwrap();
+        for v in &out[..6] {
+            let v = v * IMAGENET_STD[0] + IMAGENET_MEAN[0];
+            assert!((v - 100.0).abs() < 30.0, "{v}");
+        }
+    }
+
+    #[test]
+    fn downscaling_averages() {
+        let c = config(1, 2, 0.0);
+        let img = RgbImage::from_fn(8, 1, |x, _| if x % 2 == 0 { Rgb([200, 200, 200]) } else { Rgb([0, 0, 0]) });
+        let out = Plan::new(&c, 8, 1, Augmentation::IDENTITY).unwrap().image(&img).unwrap();
+        let v = out[0] * IMAGENET_STD[0] + IMAGENET_MEAN[0];
+        assert!((v - 100.0).abs() < 15.0, "{v}");
+    }
+
+    #[test]
+    fn low_visibility_boxes_are_filtered() {
+        let c = ClipConfig { min_visibility: 0.5, ..config(10, 100, 0.0) };
+        let plan = Plan::new(&c, 100, 10, Augmentation::IDENTITY).unwrap();
+        let hidden = Annotation { visibility: 0.2, ..ann(40.0, 4.0) };
+        assert!(plan.targets(&[hidden], &c).is_empty());
+    }
+
+    #[test]
+    fn box_augmentation_round_trips() {
+        let a = Augmentation { roll: 0.3, flip: true, ..Augmentation::IDENTITY };
+        assert_eq!(a.roll_columns(100), 30);
+        let b = a.apply_to_box(BBox::new(10.0, 0.0, 5.0, 1.0), 100);
+        // Mirror: 100 − 10 − 5 = 85, then roll 30 → 55.
+        assert!((b.x - 55.0).abs() < 1e-12 && b.w == 5.0);
+    }
+}

@@ -1,0 +1,207 @@
+//! In-memory vocabulary for training and inference: a [`Sequence`] of [`Frame`]s, each with its
+//! image (a file, an image in memory, or one rendered on demand) and its [`Annotation`]s.
+//!
+//! Every reader (MOTChallenge layout, JRDB, the synthetic generator) produces this, so the clip
+//! pipeline and the trainer see one shape whatever the data set.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use image::RgbImage;
+
+use crate::error::{DataError, Result};
+use crate::geometry::BBox;
+
+/// One annotated object in one frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Annotation {
+    /// Track identity, unique within the sequence (not across sequences).
+    pub id: u64,
+    /// Box in pixels. Its left edge lies in `[0, W)`; it may extend past the right edge when the
+    /// object crosses the 0/360° seam.
+    pub bbox: BBox,
+    /// Visible fraction in `[0, 1]` (1 = fully visible).
+    pub visibility: f32,
+}
+
+/// Something that can produce the image of frame `index` on demand (the synthetic generator).
+///
+/// Rendering happens in the clip pipeline's worker threads, hence `Send + Sync`.
+pub trait RenderFrame: Send + Sync + fmt::Debug {
+    /// The RGB image of frame `index` (0-based).
+    fn render(&self, index: usize) -> Result<RgbImage>;
+}
+
+/// Where a frame's pixels come from.
+#[derive(Debug, Clone)]
+pub enum ImageSource {
+    /// An image file (JPEG or PNG), decoded when needed.
+    Path(PathBuf),
+    /// An image already in memory.
+    Memory(Arc<RgbImage>),
+    /// Frame `index` of a renderer.
+    Rendered {
+        /// The renderer.
+        renderer: Arc<dyn RenderFrame>,
+        /// The frame it renders (0-based).
+        index: usize,
+    },
+}
+
+impl ImageSource {
+    /// The RGB pixels. A missing or corrupt file is an error naming it.
+    pub fn load(&self) -> Result<RgbImage> {
+        match self {
+            Self::Path(path) => load_rgb(path),
+            Self::Memory(image) => Ok(image.as_ref().clone()),
+            Self::Rendered { renderer, index } => renderer.render(*index),
+        }
+    }
+
+    /// The file, when the pixels come from one.
+    pub fn path(&self) -> Option<&Path> {
+        match self {
+            Self::Path(path) => Some(path),
+            _ => None,
+        }
+    }
+}
+
+/// Decodes an image file to 8-bit RGB; the error names the file.
+pub fn load_rgb(path: &Path) -> Result<RgbImage> {
+    let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
+    let image =
+        image::load_from_memory(&bytes).map_err(|e| DataError::invalid(path, format!("cannot decode image: {e}")))?;
+    Ok(image.into_rgb8())
+}
+
+/// One frame of a sequence.
+#[derive(Debug, Clone)]
+pub struct Frame {
+    /// Frame number as the data set writes it (MOTChallenge: 1-based; JRDB: 0-based file name).
+    pub number: u32,
+    /// Time in seconds since the start of the sequence (frame rate derived when the data set has
+    /// no clock).
+    pub timestamp: f64,
+    /// The pixels.
+    pub image: ImageSource,
+    /// Ground truth (empty for unlabelled data).
+    pub annotations: Vec<Annotation>,
+}
+
+/// A sequence of frames of one panorama size, in temporal order.
+#[derive(Debug, Clone)]
+pub struct Sequence {
+    /// Sequence name (folder name).
+    pub name: String,
+    /// Image width in pixels (the full 360°).
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+    /// Frames per second.
+    pub frame_rate: f64,
+    /// The frames, in temporal order.
+    pub frames: Vec<Frame>,
+}
+
+impl Sequence {
+    /// Number of frames.
+    pub fn len(&self) -> usize {
+        self.frames.len()
+    }
+
+    /// `true` when the sequence has no frames.
+    pub fn is_empty(&self) -> bool {
+        self.frames.is_empty()
+    }
+
+    /// Checks what every consumer relies on: at least one frame, a positive size, boxes of
+    /// positive finite size, and no identity twice in one frame. `origin` names the file or
+    /// folder in the error.
+    pub fn validate(&self, origin: &Path) -> Result<()> {
+        if self.frames.is_empty() {
+            return Err(DataError::invalid(origin, format!("sequence {} has no frames", self.name)));
+        }
+        if self.width == 0 || self.height == 0 {
+            return Err(DataError::invalid(origin, format!("image size {}x{} is empty", self.width, self.height)));
+        }
+        for frame in &self.frames {
+            validate_annotations(&frame.annotations)
+                .map_err(|m| DataError::invalid(origin, format!("frame {}: {m}", frame.number)))?;
+        }
+        Ok(())
+    }
+
+    /// Total number of annotations over all frames.
+    pub fn annotation_count(&self) -> usize {
+        self.frames.iter().map(|f| f.annotations.len()).sum()
+    }
+}
+
+/// Checks one frame's annotations: finite boxes of positive size, no duplicate identity.
+fn validate_annotations(annotations: &[Annotation]) -> std::result::Result<(), String> {
+    for (i, a) in annotations.iter().enumerate() {
+        let b = a.bbox;
+        if ![b.x, b.y, b.w, b.h].iter().all(|v| v.is_finite()) || b.w <= 0.0 || b.h <= 0.0 {
+            return Err(format!("box of id {} has non-positive or non-finite size: {b:?}", a.id));
+        }
+        if annotations[..i].iter().any(|o| o.id == a.id) {
+            return Err(format!("id {} appears twice", a.id));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame(annotations: Vec<Annotation>) -> Frame {
+        let image = ImageSource::Memory(Arc::new(RgbImage::new(4, 2)));
+        Frame { number: 1, timestamp: 0.0, image, annotations }
+    }
+
+    fn ann(id: u64, w: f64) -> Annotation {
+        Annotation { id, bbox: BBox::new(1.0, 0.0, w, 1.0), visibility: 1.0 }
+    }
+
+    fn seq(frames: Vec<Frame>) -> Sequence {
+        Sequence { name: "s".into(), width: 4, height: 2, frame_rate: 10.0, frames }
+    }
+
+    #[test]
+    fn validate_accepts_good_and_rejects_bad() {
+        let origin = Path::new("somewhere/seq");
+        assert!(seq(vec![frame(vec![ann(1, 2.0), ann(2, 1.0)])]).validate(origin).is_ok());
+        let empty = seq(vec![]).validate(origin).unwrap_err().to_string();
+        assert!(empty.contains("somewhere/seq") && empty.contains("no frames"), "{empty}");
+        let zero = seq(vec![frame(vec![ann(1, 0.0)])]).validate(origin).unwrap_err().to_string();
+        assert!(zero.contains("non-positive"), "{zero}");
+        let dup = seq(vec![frame(vec![ann(3, 1.0), ann(3, 2.0)])]).validate(origin).unwrap_err().to_string();
+        assert!(dup.contains("id 3 appears twice"), "{dup}");
+    }
+
+    #[test]
+    fn load_names_a_missing_or_corrupt_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let missing = dir.path().join("nope.jpg");
+        let err = ImageSource::Path(missing.clone()).load().unwrap_err().to_string();
+        assert!(err.contains("nope.jpg"), "{err}");
+        let corrupt = dir.path().join("bad.png");
+        std::fs::write(&corrupt, b"not a png").unwrap();
+        let err = ImageSource::Path(corrupt).load().unwrap_err().to_string();
+        assert!(err.contains("bad.png") && err.contains("decode"), "{err}");
+    }
+
+    #[test]
+    fn load_reads_memory_and_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut img = RgbImage::new(3, 2);
+        img.put_pixel(2, 1, image::Rgb([10, 20, 30]));
+        let path = dir.path().join("a.png");
+        img.save(&path).unwrap();
+        assert_eq!(ImageSource::Path(path).load().unwrap(), img);
+        assert_eq!(ImageSource::Memory(Arc::new(img.clone())).load().unwrap(), img);
+    }
+}

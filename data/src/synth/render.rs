@@ -1,0 +1,279 @@
+//! Rendering one synthetic frame: the equirectangular projection of the backdrop and of the
+//! figures, and the ground-truth boxes and visibilities that come out of the same pass.
+//!
+//! Pixels are square in angle: column x looks at azimuth `((x + ½)/W − ½)·2π` (the centre column
+//! faces forward, as in JRDB) and row y at elevation `(H/2 − y − ½)·2π/W`. Camera pitch and roll
+//! tilt the sphere; for the small angles involved the elevation seen at azimuth λ is shifted by
+//! `pitch·cos λ + roll·sin λ`.
+
+use std::f64::consts::TAU;
+
+use image::RgbImage;
+
+use super::backdrop::{Backdrop, mix};
+use super::scene::{Figure, Pattern, Pose, Scene};
+use crate::geometry::BBox;
+use crate::rng::mix64;
+use crate::sequence::Annotation;
+
+/// Image size and the angular size of a pixel.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Camera {
+    pub width: u32,
+    pub height: u32,
+    /// Figures fade into the haze towards this distance.
+    pub max_distance: f64,
+}
+
+impl Camera {
+    fn px_per_rad(&self) -> f64 {
+        f64::from(self.width) / TAU
+    }
+
+    /// Elevation (camera frame) of the centre of row `y`.
+    fn row_elevation(&self, y: u32) -> f64 {
+        (0.5 * f64::from(self.height) - f64::from(y) - 0.5) / self.px_per_rad()
+    }
+
+    /// Continuous row of camera-frame elevation `elev`.
+    fn row_of(&self, elev: f64) -> f64 {
+        0.5 * f64::from(self.height) - elev * self.px_per_rad()
+    }
+}
+
+/// One figure as seen in this frame.
+struct View<'a> {
+    figure: &'a Figure,
+    /// Camera-relative azimuth in `[−π, π)`, and world azimuth.
+    azimuth: f64,
+    world_azimuth: f64,
+    distance: f64,
+    /// Walking direction's component across the line of sight (scales the visible leg swing).
+    across: f64,
+    phase: f64,
+    half_stride: f64,
+}
+
+/// A horizontal run of one body part on one row: lateral offset and half-width in metres.
+#[derive(Clone, Copy)]
+struct Part {
+    offset: f64,
+    half_width: f64,
+    colour: [f64; 3],
+}
+
+/// Pixel owner map and per-figure pixel counts, for occlusion.
+struct Coverage {
+    owner: Vec<u16>,
+    painted: Vec<u32>,
+}
+
+/// Renders frame time `t` into `image` (when given) and returns its annotations, sorted by id.
+/// `frame_seed` varies the sensor noise from frame to frame.
+pub(crate) fn render(
+    scene: &Scene,
+    backdrop: &Backdrop,
+    camera: Camera,
+    t: f64,
+    frame_seed: u64,
+    mut image: Option<&mut RgbImage>,
+) -> Vec<Annotation> {
+    let pose = scene.ego.pose(t);
+    if let Some(img) = image.as_deref_mut() {
+        draw_backdrop(img, backdrop, camera, pose, frame_seed);
+    }
+    let mut views = visible_figures(scene, pose, t);
+    // The owner map holds u16 indices; keep the nearest figures should there ever be more.
+    views.sort_by(|a, b| a.distance.total_cmp(&b.distance));
+    views.truncate(usize::from(u16::MAX) - 1);
+    // Painter's order: far to near, so nearer figures cover farther ones.
+    views.reverse();
+    let pixels = camera.width as usize * camera.height as usize;
+    let mut cover = Coverage { owner: vec![0; pixels], painted: vec![0; views.len()] };
+    let mut boxes = Vec::with_capacity(views.len());
+    for (k, view) in views.iter().enumerate() {
+        boxes.push(draw_figure(view, k, backdrop, camera, pose, &mut cover, image.as_deref_mut()));
+    }
+    annotations(&views, &boxes, &cover, camera)
+}
+
+fn visible_figures(scene: &Scene, pose: Pose, t: f64) -> Vec<View<'_>> {
+    scene
+        .figures
+        .iter()
+        .filter_map(|figure| {
+            let [x, y] = figure.position(t)?;
+            let world_azimuth = y.atan2(x);
+            let azimuth = (world_azimuth - pose.yaw + TAU / 2.0).rem_euclid(TAU) - TAU / 2.0;
+            let across = -figure.heading[0] * world_azimuth.sin() + figure.heading[1] * world_azimuth.cos();
+            Some(View {
+                figure,
+                azimuth,
+                world_azimuth,
+                distance: x.hypot(y),
+                across,
+                phase: figure.step_phase(t),
+                half_stride: figure.half_stride(t),
+            })
+        })
+        .collect()
+}
+
+fn draw_backdrop(img: &mut RgbImage, backdrop: &Backdrop, camera: Camera, pose: Pose, frame_seed: u64) {
+    let w = camera.width as usize;
+    // Per column: world azimuth, its cosine and sine, the tilt offset, and the light.
+    type Column = (f64, (f64, f64), f64, [f64; 3]);
+    let columns: Vec<Column> = (0..camera.width)
+        .map(|x| {
+            let az = (f64::from(x) + 0.5) / camera.px_per_rad() - TAU / 2.0;
+            let world = az + pose.yaw;
+            let tilt = pose.pitch * az.cos() + pose.roll * az.sin();
+            (world, (world.cos(), world.sin()), tilt, backdrop.light(world))
+        })
+        .collect();
+    for (y, row) in img.as_mut().chunks_exact_mut(3 * w).enumerate() {
+        let elev = camera.row_elevation(y as u32);
+        for (x, px) in row.chunks_exact_mut(3).enumerate() {
+            let (world, cs, tilt, light) = columns[x];
+            let c = backdrop.colour(world, cs, elev + tilt, pose.cam_height);
+            let noise = (mix64(frame_seed ^ ((y * w + x) as u64)) & 7) as f64 - 3.5;
+            for ch in 0..3 {
+                px[ch] = (c[ch] * light[ch] + noise).clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+}
+
+/// Paints figure `k` (when `image` is given), records its pixels in `cover`, and returns its
+/// unclipped extent as `(left, right, top, bottom)` in continuous pixels, `left` unwrapped.
+fn draw_figure(
+    view: &View,
+    k: usize,
+    backdrop: &Backdrop,
+    camera: Camera,
+    pose: Pose,
+    cover: &mut Coverage,
+    mut image: Option<&mut RgbImage>,
+) -> Option<(f64, f64, f64, f64)> {
+    let f = view.figure;
+    let d = view.distance;
+    let tilt = pose.pitch * view.azimuth.cos() + pose.roll * view.azimuth.sin();
+    let top = camera.row_of(((f.height - pose.cam_height) / d).atan() - tilt);
+    let bottom = camera.row_of((-pose.cam_height / d).atan() - tilt);
+    let centre = (view.azimuth + TAU / 2.0) * camera.px_per_rad();
+    let light = backdrop.light(view.world_azimuth + TAU / 2.0);
+    let fog = ((d / camera.max_distance - 0.6) / 0.4).clamp(0.0, 1.0) * 0.45;
+    let (mut left, mut right) = (f64::INFINITY, f64::NEG_INFINITY);
+    let y0 = top.floor().max(0.0) as u32;
+    let y1 = (bottom.ceil().max(0.0) as u32).min(camera.height);
+    for y in y0..y1 {
+        let z = pose.cam_height + d * (camera.row_elevation(y) + tilt).tan();
+        if !(0.0..=f.height).contains(&z) {
+            continue;
+        }
+        for part in parts(view, z).into_iter().flatten() {
+            let xl = centre + (part.offset - part.half_width).atan2(d) * camera.px_per_rad();
+            let xr = centre + (part.offset + part.half_width).atan2(d) * camera.px_per_rad();
+            left = left.min(xl);
+            right = right.max(xr);
+            let (mut c0, mut c1) = ((xl - 0.5).ceil() as i64, (xr - 0.5).floor() as i64);
+            if c1 < c0 {
+                // Thinner than a pixel: still cover the nearest one, so thin limbs do not vanish.
+                c0 = (0.5 * (xl + xr)).floor() as i64;
+                c1 = c0;
+            }
+            for c in c0..=c1 {
+                let x = c.rem_euclid(i64::from(camera.width)) as usize;
+                let idx = y as usize * camera.width as usize + x;
+                if usize::from(cover.owner[idx]) != k + 1 {
+                    cover.painted[k] += 1;
+                    cover.owner[idx] = (k + 1) as u16;
+                }
+                if let Some(img) = image.as_deref_mut() {
+                    // Cylinder shading across the part, then haze with distance.
+                    let across = ((c as f64 + 0.5 - 0.5 * (xl + xr)) / (0.5 * (xr - xl)).max(0.5)).clamp(-1.0, 1.0);
+                    let shade = 0.72 + 0.28 * (1.0 - across * across);
+                    let lit = [0, 1, 2].map(|i| part.colour[i] * light[i] * shade);
+                    let rgb = mix(lit, backdrop.horizon, fog);
+                    img.put_pixel(x as u32, y, image::Rgb(rgb.map(|v| v.clamp(0.0, 255.0) as u8)));
+                }
+            }
+        }
+    }
+    (left < right).then_some((left, right, top, bottom))
+}
+
+/// The body parts crossing height `z` (metres): up to three runs (two legs, or torso and two
+/// arms, or neck, or head).
+fn parts(view: &View, z: f64) -> [Option<Part>; 3] {
+    let f = view.figure;
+    let look = &f.look;
+    let n = z / f.height;
+    let scale = f.height / 1.75;
+    let swing = view.half_stride * view.across * view.phase.sin();
+    let part = |offset, half_width, colour| Some(Part { offset, half_width, colour });
+    if n < 0.47 {
+        let lift = 1.0 - n / 0.47;
+        let colour = if n < 0.035 { [35.0, 30.0, 30.0] } else { look.pants };
+        let half_width = scale * (0.05 + 0.025 * n / 0.47);
+        let leg = |side: f64| part(side * 0.085 * scale + side * swing * lift, half_width, colour);
+        return [leg(1.0), leg(-1.0), None];
+    }
+    if n < 0.82 {
+        let shirt = match look.pattern {
+            Pattern::Stripes if (z / 0.07).floor() as i64 % 2 == 0 => look.shirt2,
+            Pattern::TwoTone if n > 0.66 => look.shirt2,
+            _ => look.shirt,
+        };
+        let torso = part(0.0, f.shoulder * (0.78 + 0.22 * (n - 0.47) / 0.35), shirt);
+        if n < 0.5 {
+            return [torso, None, None];
+        }
+        let sleeve = if n < 0.55 { look.skin } else { shirt };
+        // Arms swing opposite to the legs.
+        let arm = |side: f64| {
+            part(side * (f.shoulder + 0.035 * scale) - side * 0.6 * swing * (0.82 - n) / 0.32, 0.035 * scale, sleeve)
+        };
+        return [torso, arm(1.0), arm(-1.0)];
+    }
+    if n < 0.85 {
+        return [part(0.0, 0.045 * scale, look.skin), None, None];
+    }
+    let (centre, radius) = (0.925 * f.height, 0.075 * f.height);
+    let half_width = (radius * radius - (z - centre).powi(2)).max(0.0).sqrt().max(0.02 * scale);
+    let colour = if n > 0.95 { look.hair } else { look.skin };
+    [part(0.0, half_width, colour), None, None]
+}
+
+/// Boxes (left edge wrapped into `[0, W)`, clipped vertically) and visible fractions.
+fn annotations(
+    views: &[View],
+    boxes: &[Option<(f64, f64, f64, f64)>],
+    cover: &Coverage,
+    camera: Camera,
+) -> Vec<Annotation> {
+    let mut owned = vec![0u32; views.len()];
+    for &o in &cover.owner {
+        if o > 0 {
+            owned[usize::from(o) - 1] += 1;
+        }
+    }
+    let (w, h) = (f64::from(camera.width), f64::from(camera.height));
+    let mut out: Vec<Annotation> = views
+        .iter()
+        .zip(boxes)
+        .enumerate()
+        .filter_map(|(k, (view, extent))| {
+            let (left, right, top, bottom) = (*extent)?;
+            let (top, bottom) = (top.max(0.0), bottom.min(h));
+            if cover.painted[k] == 0 || bottom <= top {
+                return None;
+            }
+            let bbox = BBox::new(left, top, right - left, bottom - top).wrapped(w);
+            let visibility = owned[k] as f32 / cover.painted[k] as f32;
+            Some(Annotation { id: view.figure.id, bbox, visibility })
+        })
+        .collect();
+    out.sort_by_key(|a| a.id);
+    out
+}

@@ -1,0 +1,107 @@
+//! The error type of the Tracklet Management.
+
+use thiserror::Error;
+
+use crate::decoder::OutputSource;
+
+/// Everything that can go wrong when configuring or driving the Tracklet Management.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum InferError {
+    /// A tracking mode string that is not one of the four modes.
+    #[error("invalid tracking mode `{given}`: expected one of e2e, tbd, ensemble, auto")]
+    InvalidMode {
+        /// The string that was given.
+        given: String,
+    },
+    /// A configuration value outside its valid range.
+    #[error("invalid configuration: `{field}` = {value}: {reason}")]
+    InvalidConfig {
+        /// Name of the offending field.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+        /// What the value must satisfy.
+        reason: &'static str,
+    },
+    /// The decoder did not return one FlexiTrack output per live tracklet.
+    #[error("frame {frame}: expected {expected} track outputs (one per live tracklet), got {got}")]
+    TrackOutputCount {
+        /// Frame index within the sequence (0-based).
+        frame: u64,
+        /// Number of live tracklets.
+        expected: usize,
+        /// Number of track outputs given.
+        got: usize,
+    },
+    /// A decoder output with a non-finite or out-of-range value.
+    #[error("frame {frame}: {kind} output {index}: {reason}")]
+    InvalidOutput {
+        /// Frame index within the sequence (0-based).
+        frame: u64,
+        /// Which list the output is in.
+        kind: OutputSource,
+        /// Its position in that list.
+        index: usize,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// The assignment solver rejected a cost matrix.
+    #[error("assignment failed: {0}")]
+    Assignment(String),
+}
+
+/// `Result` with [`InferError`].
+pub type Result<T> = std::result::Result<T, InferError>;
+
+/// Checks that `value` is finite and lies in `[lo, hi]`.
+pub(crate) fn check_range(field: &'static str, value: f64, lo: f64, hi: f64) -> Result<()> {
+    if value.is_finite() && (lo..=hi).contains(&value) {
+        Ok(())
+    } else {
+        Err(InferError::InvalidConfig {
+            field,
+            value,
+            reason: range_reason(lo, hi),
+        })
+    }
+}
+
+/// Checks that `value` is finite and strictly positive.
+pub(crate) fn check_positive(field: &'static str, value: f64) -> Result<()> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(InferError::InvalidConfig {
+            field,
+            value,
+            reason: "must be finite and > 0",
+        })
+    }
+}
+
+fn range_reason(lo: f64, hi: f64) -> &'static str {
+    if lo == 0.0 && hi == 1.0 {
+        "must lie in [0, 1]"
+    } else {
+        "out of range"
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn range_checks_reject_nan_and_outliers() {
+        assert!(check_range("x", 0.5, 0.0, 1.0).is_ok());
+        assert!(check_range("x", f64::NAN, 0.0, 1.0).is_err());
+        let err = check_range("tau", 1.5, 0.0, 1.0).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "invalid configuration: `tau` = 1.5: must lie in [0, 1]"
+        );
+        assert!(check_positive("w", 0.0).is_err());
+        assert!(check_positive("w", f64::INFINITY).is_err());
+        assert!(check_positive("w", 3.0).is_ok());
+    }
+}

@@ -1,0 +1,38 @@
+//! Tracklet Management of OmniTrack++ (paper Sec. 3.5, Alg. 1).
+//!
+//! Driven by the decoder's outputs for each frame — `D^F`, one FlexiTrack output per live
+//! tracklet in tracklet order, and `D^L`, new-object candidates, each with a box, a score and an
+//! embedding ([`FrameOutputs`]) — the [`TrackletManager`] runs the end-to-end branch
+//! ([`e2e`]), the tracking-by-detection branch ([`tbd`]) or both fused (the ensemble), as the
+//! mode and, in `auto` mode, the [`BranchController`] decide; it keeps every tracklet's
+//! explicit, bounded lifecycle ([`tracklet`]) with a Kalman filter in unwrapped panoramic x
+//! ([`kalman`]), outputs tracks with boxes wrapped into `[0, W)`, and hands back the live
+//! tracklets that seed the next frame's FlexiTrack instances.
+//!
+//! Nothing here runs the network: the crate is tested on scripted decoder outputs.
+
+#![warn(missing_docs)]
+
+pub mod association;
+pub mod branch_controller;
+mod decision;
+pub mod decoder;
+pub mod e2e;
+mod ensemble;
+pub mod error;
+pub mod kalman;
+mod spatial;
+pub mod tbd;
+pub mod tracklet;
+pub mod tracklet_manager;
+
+pub use branch_controller::{Branch, BranchController, ControllerConfig, Mode, SceneState};
+pub use decoder::{DecoderOutput, FrameOutputs, OutputRef, OutputSource};
+pub use e2e::E2eConfig;
+pub use error::{InferError, Result};
+pub use kalman::{KalmanBox, KalmanConfig};
+pub use tbd::TbdConfig;
+pub use tracklet::{LifecycleConfig, Observation, TrackState, Tracklet};
+pub use tracklet_manager::{
+    FrameResult, LiveTracklet, ManagerConfig, OutputTrack, TrackletManager,
+};

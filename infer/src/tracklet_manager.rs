@@ -1,0 +1,856 @@
+//! The Tracklet Management of one sequence: per frame it validates the decoder outputs, lets
+//! the [`BranchController`] pick the branch, runs E2E, TBD or both and their ensemble, applies
+//! the decision to the tracklets' lifecycle, and reports the output tracks and the live
+//! tracklets that seed the next frame's FlexiTrack instances.
+//!
+//! Order of a frame: the tracklets enter with their Kalman prediction for this frame; the
+//! decision is applied (update, miss, birth); the `Tracked` tracklets observed this frame are
+//! output with their observed box wrapped into `[0, W)`; removed tracklets are purged; every
+//! remaining tracklet is predicted one frame ahead, which is the anchor the next frame's
+//! FlexiTrack instance starts from.
+
+use omnitrack_data::BBox;
+use serde::{Deserialize, Serialize};
+
+use crate::branch_controller::{
+    Branch, BranchController, ControllerConfig, Mode, SceneState, SceneThresholds,
+};
+use crate::decision::BranchDecision;
+use crate::decoder::FrameOutputs;
+use crate::e2e::{self, E2eConfig};
+use crate::ensemble;
+use crate::error::{InferError, Result, check_positive, check_range};
+use crate::kalman::KalmanConfig;
+use crate::tbd::{self, TbdConfig};
+use crate::tracklet::{LifecycleConfig, TrackState, Tracklet};
+
+/// Everything the Tracklet Management is configured with.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ManagerConfig {
+    /// Wrap-aware IoU at which two boxes count as one object (track NMS, candidate vs live
+    /// track, detection NMS, ensemble conflicts). The earlier code used 0.5 for NMS among
+    /// detections and 0.95 for candidate vs track; one value serves all here.
+    pub duplicate_iou: f64,
+    /// Hard cap on live tracklets; births beyond it are dropped, lowest score first.
+    pub max_tracklets: usize,
+    /// Length of every embedding (0: the decoder gives none).
+    pub embedding_dim: usize,
+    /// Motion filter noise.
+    pub kalman: KalmanConfig,
+    /// Lifecycle limits.
+    pub lifecycle: LifecycleConfig,
+    /// E2E thresholds.
+    pub e2e: E2eConfig,
+    /// TBD thresholds.
+    pub tbd: TbdConfig,
+    /// `auto` rule thresholds.
+    pub controller: ControllerConfig,
+}
+
+impl Default for ManagerConfig {
+    fn default() -> Self {
+        Self {
+            duplicate_iou: 0.6,
+            max_tracklets: 1000,
+            embedding_dim: 0,
+            kalman: KalmanConfig::default(),
+            lifecycle: LifecycleConfig::default(),
+            e2e: E2eConfig::default(),
+            tbd: TbdConfig::default(),
+            controller: ControllerConfig::default(),
+        }
+    }
+}
+
+impl ManagerConfig {
+    /// Checks every part.
+    pub fn validate(&self) -> Result<()> {
+        check_range("duplicate_iou", self.duplicate_iou, 0.0, 1.0)?;
+        if self.max_tracklets == 0 {
+            return Err(InferError::InvalidConfig {
+                field: "max_tracklets",
+                value: 0.0,
+                reason: "must be at least 1",
+            });
+        }
+        self.kalman.validate()?;
+        self.lifecycle.validate()?;
+        self.e2e.validate()?;
+        self.tbd.validate()?;
+        self.controller.validate()
+    }
+}
+
+/// One output track of a frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct OutputTrack {
+    /// Identity, unique within the sequence, from 1.
+    pub id: u64,
+    /// Box with its left edge in `[0, W)` (it may extend past the right edge).
+    pub bbox: BBox,
+    /// Score of the output that observed it.
+    pub score: f64,
+}
+
+/// A live tracklet as the next frame's FlexiTrack instance needs it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LiveTracklet<'a> {
+    /// Identity.
+    pub id: u64,
+    /// Lifecycle state (tentative, tracked or lost).
+    pub state: TrackState,
+    /// Predicted box for the next frame, wrapped into `[0, W)`: the instance's anchor.
+    pub anchor: BBox,
+    /// Latest embedding: what the ExpertTrack Memory stores for this tracklet.
+    pub embedding: &'a [f32],
+    /// Latest score.
+    pub score: f64,
+}
+
+/// What one frame produced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameResult {
+    /// Frame index within the sequence (0-based).
+    pub frame: u64,
+    /// The branch that ran.
+    pub branch: Branch,
+    /// The scene measurements, in `auto` mode.
+    pub scene: Option<SceneState>,
+    /// The output tracks, in tracklet order.
+    pub tracks: Vec<OutputTrack>,
+    /// Identities that ended this frame.
+    pub removed: Vec<u64>,
+    /// Births dropped because of `max_tracklets`.
+    pub capped_births: usize,
+}
+
+/// Tracklet Management of one sequence at a time.
+#[derive(Debug, Clone)]
+pub struct TrackletManager {
+    config: ManagerConfig,
+    mode: Mode,
+    controller: BranchController,
+    width: f64,
+    tracklets: Vec<Tracklet>,
+    next_id: u64,
+    frame: u64,
+}
+
+impl TrackletManager {
+    /// A manager for panoramas `width` pixels wide, in `mode`, with a validated `config`.
+    pub fn new(config: ManagerConfig, mode: Mode, width: f64) -> Result<Self> {
+        config.validate()?;
+        check_positive("width", width)?;
+        let controller = BranchController::new(config.controller)?;
+        Ok(Self {
+            config,
+            mode,
+            controller,
+            width,
+            tracklets: Vec::new(),
+            next_id: 1,
+            frame: 0,
+        })
+    }
+
+    /// Forgets every tracklet and restarts identities and frame count: call between sequences.
+    pub fn reset(&mut self) {
+        self.tracklets.clear();
+        self.next_id = 1;
+        self.frame = 0;
+    }
+
+    /// [`reset`](Self::reset) for a sequence of a different panorama width.
+    pub fn start_sequence(&mut self, width: f64) -> Result<()> {
+        check_positive("width", width)?;
+        self.width = width;
+        self.reset();
+        Ok(())
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &ManagerConfig {
+        &self.config
+    }
+
+    /// The mode.
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// Panorama width in pixels.
+    pub fn width(&self) -> f64 {
+        self.width
+    }
+
+    /// Index of the next frame within the sequence.
+    pub fn frame(&self) -> u64 {
+        self.frame
+    }
+
+    /// The live tracklets in order; the next frame's `track_outputs` must follow this order.
+    pub fn tracklets(&self) -> &[Tracklet] {
+        &self.tracklets
+    }
+
+    /// The live tracklets as FlexiTrack seeds for the next frame, in order.
+    pub fn live_tracklets(&self) -> Vec<LiveTracklet<'_>> {
+        self.tracklets
+            .iter()
+            .map(|t| LiveTracklet {
+                id: t.id(),
+                state: t.state(),
+                anchor: t.prior_box(self.width),
+                embedding: t.embedding(),
+                score: t.score(),
+            })
+            .collect()
+    }
+
+    /// Processes one frame's decoder outputs.
+    pub fn step(&mut self, mut outputs: FrameOutputs) -> Result<FrameResult> {
+        outputs.validate(
+            self.frame,
+            self.tracklets.len(),
+            self.config.embedding_dim,
+            self.width,
+        )?;
+        outputs.wrap_boxes(self.width);
+        let (branch, scene) = match self.mode.fixed_branch() {
+            Some(branch) => (branch, None),
+            None => {
+                let scene = self.measure(&outputs);
+                (self.controller.choose(&scene), Some(scene))
+            }
+        };
+        let decision = self.decide(branch, &outputs)?;
+        let (tracks, removed, capped_births) = self.apply(&decision, &outputs);
+        let result = FrameResult {
+            frame: self.frame,
+            branch,
+            scene,
+            tracks,
+            removed,
+            capped_births,
+        };
+        self.frame += 1;
+        Ok(result)
+    }
+
+    fn measure(&self, outputs: &FrameOutputs) -> SceneState {
+        let th = SceneThresholds {
+            update: self.config.e2e.update_thresh,
+            init: self.config.e2e.init_thresh,
+            duplicate_iou: self.config.duplicate_iou,
+        };
+        self.controller
+            .measure(&self.tracklets, outputs, &th, self.width)
+    }
+
+    fn decide(&self, branch: Branch, outputs: &FrameOutputs) -> Result<BranchDecision> {
+        let (c, dup, w) = (&self.config, self.config.duplicate_iou, self.width);
+        match branch {
+            Branch::E2e => e2e::decide(&self.tracklets, outputs, &c.e2e, dup, w),
+            Branch::Tbd => tbd::decide(&self.tracklets, outputs, &c.tbd, dup, w),
+            Branch::Ensemble => {
+                let a = e2e::decide(&self.tracklets, outputs, &c.e2e, dup, w)?;
+                let b = tbd::decide(&self.tracklets, outputs, &c.tbd, dup, w)?;
+                Ok(ensemble::fuse(&a, &b, outputs, dup, w))
+            }
+        }
+    }
+
+    /// Applies `decision` (lifecycle transitions, births, output, purge, prediction); returns
+    /// the output tracks, the removed identities and the number of capped births.
+    fn apply(
+        &mut self,
+        decision: &BranchDecision,
+        outputs: &FrameOutputs,
+    ) -> (Vec<OutputTrack>, Vec<u64>, usize) {
+        let (k, life, frame, width) = (
+            self.config.kalman,
+            self.config.lifecycle,
+            self.frame,
+            self.width,
+        );
+        for (t, update) in self.tracklets.iter_mut().zip(&decision.updates) {
+            match update {
+                Some(r) => t.observe(outputs.output(*r), frame, width, &k, &life),
+                None => t.miss(&life),
+            }
+        }
+        let mut births = decision.births.clone();
+        births.sort_by(|&a, &b| outputs.output(b).score.total_cmp(&outputs.output(a).score));
+        let alive = self
+            .tracklets
+            .iter()
+            .filter(|t| t.state() != TrackState::Removed)
+            .count();
+        let room = self.config.max_tracklets.saturating_sub(alive);
+        let capped_births = births.len().saturating_sub(room);
+        for r in births.into_iter().take(room) {
+            let t = Tracklet::birth(
+                self.next_id,
+                outputs.output(r),
+                frame,
+                frame == 0,
+                &k,
+                &life,
+            );
+            self.next_id += 1;
+            self.tracklets.push(t);
+        }
+        let tracks = self.output_tracks();
+        let removed = self
+            .tracklets
+            .iter()
+            .filter(|t| t.state() == TrackState::Removed)
+            .map(Tracklet::id)
+            .collect();
+        self.tracklets.retain(|t| t.state() != TrackState::Removed);
+        for t in &mut self.tracklets {
+            t.predict(&k);
+        }
+        (tracks, removed, capped_births)
+    }
+
+    fn output_tracks(&self) -> Vec<OutputTrack> {
+        self.tracklets
+            .iter()
+            .filter(|t| t.state() == TrackState::Tracked && t.observed())
+            .filter_map(|t| {
+                let o = t.last_observation()?;
+                Some(OutputTrack {
+                    id: t.id(),
+                    bbox: o.bbox.wrapped(self.width),
+                    score: o.score,
+                })
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::HashMap;
+
+    use super::*;
+    use crate::decoder::DecoderOutput;
+
+    const W: f64 = 1000.0;
+
+    fn obj(x: f64, score: f64) -> DecoderOutput {
+        DecoderOutput::new(BBox::new(x, 100.0, 40.0, 100.0), score, vec![])
+    }
+
+    fn emb(x: f64, score: f64, e: [f32; 2]) -> DecoderOutput {
+        DecoderOutput {
+            embedding: e.to_vec(),
+            ..obj(x, score)
+        }
+    }
+
+    fn manager(mode: Mode) -> TrackletManager {
+        TrackletManager::new(ManagerConfig::default(), mode, W).unwrap()
+    }
+
+    fn step(
+        m: &mut TrackletManager,
+        tracks: Vec<DecoderOutput>,
+        candidates: Vec<DecoderOutput>,
+    ) -> FrameResult {
+        m.step(FrameOutputs::new(tracks, candidates)).unwrap()
+    }
+
+    fn ids(r: &FrameResult) -> Vec<u64> {
+        r.tracks.iter().map(|t| t.id).collect()
+    }
+
+    #[test]
+    fn birth_update_and_death() {
+        let config = ManagerConfig {
+            lifecycle: LifecycleConfig {
+                max_lost_frames: 3,
+                ..LifecycleConfig::default()
+            },
+            ..ManagerConfig::default()
+        };
+        let mut m = TrackletManager::new(config, Mode::E2e, W).unwrap();
+        // First frame: births are visible at once.
+        assert_eq!(ids(&step(&mut m, vec![], vec![obj(100.0, 0.9)])), vec![1]);
+        // Later births are tentative until their second observation.
+        let r = step(&mut m, vec![obj(102.0, 0.9)], vec![obj(600.0, 0.8)]);
+        assert_eq!(
+            (ids(&r), m.tracklets()[1].state()),
+            (vec![1], TrackState::Tentative)
+        );
+        let r = step(&mut m, vec![obj(104.0, 0.9), obj(601.0, 0.8)], vec![]);
+        assert_eq!(ids(&r), vec![1, 2]);
+        assert!(
+            (r.tracks[0].bbox.x - 104.0).abs() < 1e-9 && (r.tracks[0].score - 0.9).abs() < 1e-12
+        );
+        // Track 2 fades: lost for three frames, removed at the fourth miss.
+        for n in 1..=3 {
+            let r = step(&mut m, vec![obj(106.0, 0.9), obj(602.0, 0.2)], vec![]);
+            assert_eq!(
+                (
+                    ids(&r),
+                    m.tracklets()[1].state(),
+                    m.tracklets()[1].frames_lost()
+                ),
+                (vec![1], TrackState::Lost, n)
+            );
+        }
+        let r = step(&mut m, vec![obj(108.0, 0.9), obj(602.0, 0.2)], vec![]);
+        assert_eq!(
+            (ids(&r), r.removed.clone(), m.tracklets().len()),
+            (vec![1], vec![2], 1)
+        );
+        assert!(matches!(
+            m.step(FrameOutputs::new(vec![], vec![])),
+            Err(InferError::TrackOutputCount {
+                expected: 1,
+                got: 0,
+                ..
+            })
+        ));
+    }
+
+    #[test]
+    fn reentry_within_the_lost_buffer_keeps_the_identity() {
+        let config = ManagerConfig {
+            embedding_dim: 2,
+            ..ManagerConfig::default()
+        };
+        let mut m = TrackletManager::new(config, Mode::E2e, W).unwrap();
+        let me = [1.0, 0.0];
+        step(&mut m, vec![], vec![emb(100.0, 0.9, me)]);
+        for k in 1..4 {
+            step(&mut m, vec![emb(100.0 + 3.0 * k as f64, 0.9, me)], vec![]);
+        }
+        // Occluded for five frames: its own output is weak, nothing else fires.
+        for _ in 0..5 {
+            let r = step(&mut m, vec![emb(110.0, 0.1, me)], vec![]);
+            assert!(r.tracks.is_empty());
+        }
+        assert_eq!(m.tracklets()[0].state(), TrackState::Lost);
+        // It re-enters as a new-object candidate near its prediction, with its appearance.
+        let r = step(
+            &mut m,
+            vec![emb(125.0, 0.1, me)],
+            vec![emb(128.0, 0.9, [0.9, 0.1])],
+        );
+        assert_eq!((ids(&r), m.tracklets().len()), (vec![1], 1));
+        // A different-looking object at the same place later on is someone else.
+        for _ in 0..5 {
+            step(&mut m, vec![emb(130.0, 0.1, me)], vec![]);
+        }
+        step(
+            &mut m,
+            vec![emb(130.0, 0.1, me)],
+            vec![emb(140.0, 0.9, [0.0, 1.0])],
+        );
+        assert_eq!(
+            m.tracklets().iter().map(Tracklet::id).collect::<Vec<_>>(),
+            vec![1, 2]
+        );
+    }
+
+    #[test]
+    fn reentry_by_its_own_flexitrack_output() {
+        let mut m = manager(Mode::E2e);
+        step(&mut m, vec![], vec![obj(100.0, 0.9)]);
+        step(&mut m, vec![obj(100.0, 0.1)], vec![]);
+        step(&mut m, vec![obj(100.0, 0.1)], vec![]);
+        let r = step(&mut m, vec![obj(101.0, 0.8)], vec![]);
+        assert_eq!(
+            (ids(&r), m.tracklets()[0].state()),
+            (vec![1], TrackState::Tracked)
+        );
+    }
+
+    #[test]
+    fn a_track_crossing_the_seam_keeps_its_id_in_every_mode() {
+        for mode in [Mode::E2e, Mode::Tbd, Mode::Ensemble, Mode::Auto] {
+            let mut m = manager(mode);
+            for k in 0..20 {
+                let x = (900.0 + 15.0 * k as f64).rem_euclid(W);
+                let tracks = vec![obj(x, 0.9); m.tracklets().len()];
+                let r = step(&mut m, tracks, vec![obj(x + 1.0, 0.85)]);
+                assert_eq!(ids(&r), vec![1], "{mode} frame {k}");
+                let b = r.tracks[0].bbox;
+                assert!((0.0..W).contains(&b.x), "{mode}: box {b:?}");
+                assert!(
+                    crate::kalman::unwrap_near(b.x, x, W) - x < 2.0,
+                    "{mode}: box {b:?} vs {x}"
+                );
+            }
+            let cx = m.tracklets()[0].kalman().center_x();
+            assert!(cx > W, "{mode}: the filter's x stays unwrapped ({cx})");
+        }
+    }
+
+    #[test]
+    fn duplicate_candidates_of_live_tracks_are_suppressed() {
+        let mut m = manager(Mode::E2e);
+        step(&mut m, vec![], vec![obj(100.0, 0.9), obj(103.0, 0.8)]);
+        assert_eq!(m.tracklets().len(), 1);
+        step(
+            &mut m,
+            vec![obj(101.0, 0.9)],
+            vec![obj(102.0, 0.95), obj(500.0, 0.9)],
+        );
+        assert_eq!(
+            m.tracklets().iter().map(Tracklet::id).collect::<Vec<_>>(),
+            vec![1, 2]
+        );
+        assert!((m.tracklets()[1].prior_box(W).x - 500.0).abs() < 1.0);
+    }
+
+    /// One scripted frame: the FlexiTrack output of each listed tracklet id (unlisted ones see
+    /// nothing: a weak output at their anchor), and the candidates.
+    type Script = (Vec<(u64, f64, f64)>, Vec<DecoderOutput>);
+
+    /// Drives managers in the three fixed modes through the same frames.
+    fn run_modes(frames: &[Script]) -> Vec<Vec<Vec<u64>>> {
+        [Mode::E2e, Mode::Tbd, Mode::Ensemble]
+            .into_iter()
+            .map(|mode| {
+                let mut m = manager(mode);
+                frames
+                    .iter()
+                    .map(|(listed, cands)| {
+                        let tracks = m
+                            .live_tracklets()
+                            .iter()
+                            .map(|t| match listed.iter().find(|l| l.0 == t.id) {
+                                Some(&(_, x, score)) => obj(x, score),
+                                None => obj(t.anchor.x, 0.05),
+                            })
+                            .collect();
+                        ids(&step(&mut m, tracks, cands.clone()))
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// A target at x = 100 moving 2 px per frame, tracked as id 1 for four frames.
+    fn steady_start() -> Vec<Script> {
+        let mut frames: Vec<Script> = (0..4)
+            .map(|k| (vec![(1, 100.0 + 2.0 * k as f64, 0.9)], vec![]))
+            .collect();
+        frames[0].1 = vec![obj(100.0, 0.9)];
+        frames
+    }
+
+    #[test]
+    fn the_ensemble_recovers_a_track_e2e_dropped() {
+        let mut frames = steady_start();
+        // Its track instance falters while a learnable instance sees it clearly.
+        frames.push((vec![(1, 108.0, 0.3)], vec![obj(108.0, 0.9)]));
+        let [e2e, tbd, ens] = <[_; 3]>::try_from(run_modes(&frames)).unwrap();
+        assert!(
+            e2e[..4]
+                .iter()
+                .chain(&tbd[..4])
+                .chain(&ens[..4])
+                .all(|f| f == &vec![1])
+        );
+        assert_eq!(
+            e2e[4],
+            Vec::<u64>::new(),
+            "E2E drops it and starts a tentative new id"
+        );
+        assert_eq!((tbd[4].clone(), ens[4].clone()), (vec![1], vec![1]));
+    }
+
+    #[test]
+    fn the_ensemble_recovers_a_track_tbd_dropped() {
+        let mut frames = steady_start();
+        // A jump the motion model cannot follow, but the track instance does.
+        frames.push((vec![(1, 300.0, 0.9)], vec![]));
+        frames.push((vec![(1, 302.0, 0.9)], vec![]));
+        let [e2e, tbd, ens] = <[_; 3]>::try_from(run_modes(&frames)).unwrap();
+        assert_eq!((e2e[4].clone(), e2e[5].clone()), (vec![1], vec![1]));
+        assert_eq!(
+            (tbd[4].clone(), tbd[5].clone()),
+            (vec![], vec![2]),
+            "TBD loses it and starts id 2"
+        );
+        assert_eq!((ens[4].clone(), ens[5].clone()), (vec![1], vec![1]));
+    }
+
+    #[test]
+    fn tbd_two_stage_rescues_a_low_score_detection() {
+        let run = |tbd: TbdConfig| {
+            let mut m = TrackletManager::new(
+                ManagerConfig {
+                    tbd,
+                    ..ManagerConfig::default()
+                },
+                Mode::Tbd,
+                W,
+            )
+            .unwrap();
+            let mut out = vec![ids(&step(
+                &mut m,
+                vec![],
+                vec![obj(100.0, 0.9), obj(400.0, 0.8)],
+            ))];
+            for k in 1..4 {
+                let d = 3.0 * k as f64;
+                out.push(ids(&step(
+                    &mut m,
+                    vec![obj(100.0 + d, 0.9), obj(400.0 - d, 0.8)],
+                    vec![],
+                )));
+            }
+            // A is occluded (score 0.35), clutter at 700 (0.3), a new object at 800 (0.9).
+            let frame = (
+                vec![obj(112.0, 0.35), obj(388.0, 0.8)],
+                vec![obj(700.0, 0.3), obj(800.0, 0.9)],
+            );
+            out.push(ids(&step(&mut m, frame.0, frame.1)));
+            let tracks = m
+                .tracklets()
+                .iter()
+                .map(|t| obj(t.prior_box(W).x, 0.9))
+                .collect();
+            out.push(ids(&step(&mut m, tracks, vec![])));
+            out
+        };
+        let byte = run(TbdConfig::default());
+        assert!(byte[..4].iter().all(|f| f == &vec![1, 2]));
+        // Stage 2 keeps A; the clutter starts nothing; the new object is confirmed next frame.
+        assert_eq!(byte[4], vec![1, 2]);
+        assert_eq!(byte[5], vec![1, 2, 3]);
+        // Without the second stage A is lost at frame 4 and comes back from its lost state.
+        let single = run(TbdConfig {
+            low_thresh: 0.6,
+            ..TbdConfig::default()
+        });
+        assert_eq!(
+            (single[4].clone(), single[5].clone()),
+            (vec![2], vec![1, 2, 3])
+        );
+    }
+
+    #[test]
+    fn auto_mode_switches_with_the_scene() {
+        let mut m = manager(Mode::Auto);
+        let r = step(&mut m, vec![], vec![obj(100.0, 0.9), obj(500.0, 0.9)]);
+        assert_eq!(
+            (r.branch, r.scene.map(|s| s.mean_track_confidence)),
+            (Branch::Ensemble, Some(None))
+        );
+        let r = step(&mut m, vec![obj(101.0, 0.9), obj(501.0, 0.9)], vec![]);
+        assert_eq!(r.branch, Branch::E2e);
+        let r = step(
+            &mut m,
+            vec![obj(102.0, 0.2), obj(502.0, 0.25)],
+            vec![obj(102.0, 0.9), obj(502.0, 0.9)],
+        );
+        assert_eq!((r.branch, ids(&r)), (Branch::Tbd, vec![1, 2]));
+        let r = step(
+            &mut m,
+            vec![obj(103.0, 0.9), obj(503.0, 0.9)],
+            vec![obj(800.0, 0.9)],
+        );
+        assert_eq!(r.branch, Branch::Ensemble);
+        assert!(
+            manager(Mode::Tbd)
+                .step(FrameOutputs::default())
+                .unwrap()
+                .scene
+                .is_none()
+        );
+    }
+
+    #[test]
+    fn reset_clears_tracks_between_sequences() {
+        let mut m = manager(Mode::Ensemble);
+        step(&mut m, vec![], vec![obj(100.0, 0.9), obj(300.0, 0.9)]);
+        step(
+            &mut m,
+            vec![obj(100.0, 0.9), obj(300.0, 0.9)],
+            vec![obj(600.0, 0.9)],
+        );
+        assert_eq!((m.tracklets().len(), m.frame()), (3, 2));
+        m.reset();
+        assert_eq!((m.tracklets().len(), m.frame()), (0, 0));
+        // Identities restart and first-frame births are visible at once again.
+        assert_eq!(ids(&step(&mut m, vec![], vec![obj(700.0, 0.9)])), vec![1]);
+        m.start_sequence(2000.0).unwrap();
+        assert_eq!((m.width(), m.tracklets().len()), (2000.0, 0));
+        assert!(m.start_sequence(0.0).is_err());
+    }
+
+    #[test]
+    fn live_tracklets_seed_the_next_frame() {
+        let config = ManagerConfig {
+            embedding_dim: 2,
+            ..ManagerConfig::default()
+        };
+        let mut m = TrackletManager::new(config, Mode::E2e, W).unwrap();
+        step(&mut m, vec![], vec![emb(990.0, 0.9, [0.5, 0.5])]);
+        step(&mut m, vec![emb(996.0, 0.8, [0.6, 0.4])], vec![]);
+        let live = m.live_tracklets();
+        assert_eq!(live.len(), 1);
+        assert_eq!(
+            (live[0].id, live[0].state, live[0].embedding, live[0].score),
+            (1, TrackState::Tracked, &[0.6f32, 0.4][..], 0.8)
+        );
+        // The anchor is the prediction for the next frame: ahead of the last observation.
+        let a = live[0].anchor;
+        assert!((0.0..W).contains(&a.x) && a.x > 996.0, "anchor {a:?}");
+        let bad = m.step(FrameOutputs::new(
+            vec![emb(1.0, 0.9, [1.0, 0.0]); 1],
+            vec![obj(5.0, 0.5)],
+        ));
+        assert!(matches!(
+            bad,
+            Err(InferError::InvalidOutput { index: 0, .. })
+        ));
+    }
+
+    #[test]
+    fn invalid_configuration_is_an_error() {
+        let bad = ManagerConfig {
+            duplicate_iou: 1.5,
+            ..ManagerConfig::default()
+        };
+        assert!(TrackletManager::new(bad, Mode::Auto, W).is_err());
+        assert!(TrackletManager::new(ManagerConfig::default(), Mode::Auto, f64::NAN).is_err());
+    }
+
+    /// A small deterministic generator (64-bit LCG, top bits) for the long runs.
+    struct Lcg(u64);
+
+    impl Lcg {
+        fn next(&mut self) -> f64 {
+            self.0 = self
+                .0
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (self.0 >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+
+    /// 10,000 frames of random outputs: each tracklet's object vanishes with probability 2 %
+    /// per frame (its output then scores below 0.4); up to 6 random candidates per frame.
+    /// Returns the largest tracklet count in the first and second halves, the largest history
+    /// and the births dropped by the cap.
+    fn long_run(mode: Mode, max_tracklets: usize) -> (usize, usize, usize, usize) {
+        let config = ManagerConfig {
+            embedding_dim: 4,
+            max_tracklets,
+            ..ManagerConfig::default()
+        };
+        let mut m = TrackletManager::new(config, mode, W).unwrap();
+        let mut rng = Lcg(7);
+        let mut gone: HashMap<u64, bool> = HashMap::new();
+        let (mut first, mut second, mut history, mut capped) = (0, 0, 0, 0);
+        for frame in 0..10_000 {
+            let random = |x: f64, score: f64, rng: &mut Lcg| {
+                let e = (0..4).map(|_| rng.next() as f32).collect();
+                DecoderOutput::new(BBox::new(x, 50.0 + 10.0 * rng.next(), 30.0, 80.0), score, e)
+            };
+            let live: Vec<_> = m
+                .live_tracklets()
+                .iter()
+                .map(|t| (t.id, t.anchor.x))
+                .collect();
+            let tracks = live
+                .iter()
+                .map(|&(id, x)| {
+                    let dead = *gone.entry(id).or_insert(false) || rng.next() < 0.02;
+                    gone.insert(id, dead);
+                    let score = if dead { 0.4 * rng.next() } else { rng.next() };
+                    random(x + 4.0 * (rng.next() - 0.5), score, &mut rng)
+                })
+                .collect();
+            let n = (rng.next() * 7.0) as usize;
+            let candidates = (0..n)
+                .map(|_| random(W * rng.next(), rng.next(), &mut rng))
+                .collect();
+            let r = m.step(FrameOutputs::new(tracks, candidates)).unwrap();
+            let mut seen = ids(&r);
+            seen.sort_unstable();
+            seen.dedup();
+            assert_eq!(
+                seen.len(),
+                r.tracks.len(),
+                "{mode}: duplicate ids in frame {frame}"
+            );
+            for id in &r.removed {
+                gone.remove(id);
+            }
+            let count = m.tracklets().len();
+            if frame < 5_000 {
+                first = first.max(count)
+            } else {
+                second = second.max(count)
+            }
+            history = history.max(
+                m.tracklets()
+                    .iter()
+                    .map(|t| t.history().len())
+                    .max()
+                    .unwrap_or(0),
+            );
+            capped += r.capped_births;
+        }
+        (first, second, history, capped)
+    }
+
+    #[test]
+    fn ten_thousand_random_frames_stay_bounded() {
+        for mode in [Mode::E2e, Mode::Tbd, Mode::Ensemble, Mode::Auto] {
+            let (first, second, history, capped) = long_run(mode, 1000);
+            assert_eq!(capped, 0, "{mode}: bounded by the lifecycle, not the cap");
+            assert!(
+                first > 0 && second <= 2 * first,
+                "{mode}: {first} then {second} tracklets"
+            );
+            assert!(second < 200, "{mode}: {second} tracklets");
+            assert!(history <= LifecycleConfig::default().history_len);
+        }
+        let (first, second, _, capped) = long_run(Mode::Ensemble, 12);
+        assert!(first <= 12 && second <= 12 && capped > 0);
+    }
+
+    proptest::proptest! {
+        /// Arbitrary outputs, NaN and infinities included, give an error or a frame whose ids
+        /// are unique and whose boxes start in [0, W); never a panic.
+        #[test]
+        fn arbitrary_outputs_never_panic(
+            frames in proptest::collection::vec(
+                proptest::collection::vec((-3000.0..3000.0f64, 0.0..1.0f64, proptest::prop_oneof![proptest::num::f64::ANY, 1.0..200.0f64]), 0..8),
+                1..12,
+            ),
+        ) {
+            let mut m = manager(Mode::Auto);
+            for cands in frames {
+                let tracks: Vec<_> = m.live_tracklets().iter().map(|t| obj(t.anchor.x + 1.0, 0.7)).collect();
+                let candidates = cands
+                    .iter()
+                    .map(|&(x, s, w)| DecoderOutput::new(BBox::new(x, 100.0, w, 90.0), s, vec![]))
+                    .collect();
+                match m.step(FrameOutputs::new(tracks, candidates)) {
+                    Ok(r) => {
+                        let mut seen = ids(&r);
+                        seen.sort_unstable();
+                        seen.dedup();
+                        proptest::prop_assert_eq!(seen.len(), r.tracks.len());
+                        proptest::prop_assert!(r.tracks.iter().all(|t| (0.0..W).contains(&t.bbox.x)));
+                    }
+                    Err(e) => {
+                        let invalid_output = matches!(e, InferError::InvalidOutput { .. });
+                        proptest::prop_assert!(invalid_output, "unexpected error {}", e);
+                    }
+                }
+            }
+        }
+    }
+}
