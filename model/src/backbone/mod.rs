@@ -1,0 +1,8 @@
+//! The image backbone: a ResNet returning the stride-8/16/32 maps S3, S4, S5, and the loader of
+//! torchvision ImageNet weights.
+
+pub mod resnet;
+pub mod torchvision;
+
+pub use resnet::{BatchNormMode, ResNet, ResNetConfig, ResNetDepth, ResNetError, ResNetFeatures};
+pub use torchvision::WeightsError;

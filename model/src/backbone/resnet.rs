@@ -1,0 +1,465 @@
+//! ResNet-18/34/50 (He et al., "Deep Residual Learning for Image Recognition", CVPR 2016) in the
+//! torchvision layout (v1.5: the stride of a bottleneck sits on its 3×3 convolution), returning the
+//! feature maps S3, S4, S5 of strides 8, 16 and 32.
+//!
+//! Field names follow torchvision (`conv1`, `bn1`, `layer1.0.conv1`, …) so that ImageNet weights map
+//! onto the module with few renames (see [`crate::backbone::torchvision`]).
+
+use burn::module::Initializer;
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
+use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
+use burn::prelude::*;
+use burn::tensor::activation::relu;
+
+/// Errors building a ResNet from its configuration.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum ResNetError {
+    /// The base width must be at least one channel.
+    #[error("ResNet base width must be at least 1, got {0}")]
+    ZeroWidth(usize),
+}
+
+/// Which ResNet: the depth fixes the block type and the number of blocks per stage.
+#[derive(Config, Debug, Copy, PartialEq, Eq)]
+pub enum ResNetDepth {
+    /// ResNet-18: basic blocks, stages of 2-2-2-2.
+    R18,
+    /// ResNet-34: basic blocks, stages of 3-4-6-3.
+    R34,
+    /// ResNet-50: bottleneck blocks (expansion 4), stages of 3-4-6-3.
+    R50,
+}
+
+impl ResNetDepth {
+    /// Blocks in each of the four stages (`layer1` … `layer4`).
+    pub fn blocks(self) -> [usize; 4] {
+        match self {
+            Self::R18 => [2, 2, 2, 2],
+            Self::R34 | Self::R50 => [3, 4, 6, 3],
+        }
+    }
+
+    /// Output channels of a block relative to its inner width (1 for basic, 4 for bottleneck).
+    pub fn expansion(self) -> usize {
+        match self {
+            Self::R18 | Self::R34 => 1,
+            Self::R50 => 4,
+        }
+    }
+}
+
+/// How the BatchNorm layers normalise.
+#[derive(Config, Debug, Copy, PartialEq, Eq)]
+pub enum BatchNormMode {
+    /// Burn's behaviour: batch statistics (and running-average updates) when autodiff is on,
+    /// running statistics otherwise.
+    Batch,
+    /// Always the stored running statistics, never updated; γ and β stay trainable. For batch-1
+    /// training on pretrained weights, where batch statistics of one image are too noisy.
+    FrozenStats,
+}
+
+/// Configuration of a [`ResNet`].
+#[derive(Config, Debug)]
+pub struct ResNetConfig {
+    /// Depth: 18, 34 or 50.
+    pub depth: ResNetDepth,
+    /// Channels of the stem and of the first stage's inner width; stage `i` uses `base_width · 2^i`.
+    /// The standard (ImageNet) network uses 64.
+    #[config(default = 64)]
+    pub base_width: usize,
+    /// BatchNorm behaviour.
+    #[config(default = "BatchNormMode::Batch")]
+    pub norm_mode: BatchNormMode,
+}
+
+impl ResNetConfig {
+    /// Channels of S3, S4 and S5.
+    pub fn out_channels(&self) -> [usize; 3] {
+        let e = self.depth.expansion();
+        [2, 4, 8].map(|m| m * self.base_width * e)
+    }
+
+    /// Builds the network with torchvision's initialisation (Kaiming-normal, fan-out, for the
+    /// convolutions; γ = 1, β = 0 for the norms).
+    pub fn init<B: Backend>(&self, device: &B::Device) -> Result<ResNet<B>, ResNetError> {
+        if self.base_width == 0 {
+            return Err(ResNetError::ZeroWidth(self.base_width));
+        }
+        let w = self.base_width;
+        let blocks = self.depth.blocks();
+        let mut in_c = w;
+        let mut stage = |i: usize| {
+            let planes = w << i;
+            let stride = if i == 0 { 1 } else { 2 };
+            let layer: Vec<ResidualBlock<B>> = (0..blocks[i])
+                .map(|b| {
+                    let block = ResidualBlock::new(
+                        self.depth,
+                        in_c,
+                        planes,
+                        if b == 0 { stride } else { 1 },
+                        device,
+                    );
+                    in_c = planes * self.depth.expansion();
+                    block
+                })
+                .collect();
+            layer
+        };
+        let (layer1, layer2, layer3, layer4) = (stage(0), stage(1), stage(2), stage(3));
+        Ok(ResNet {
+            conv1: conv(3, w, 7, 2, device),
+            bn1: BatchNormConfig::new(w).init(device),
+            maxpool: MaxPool2dConfig::new([3, 3])
+                .with_strides([2, 2])
+                .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
+                .init(),
+            layer1,
+            layer2,
+            layer3,
+            layer4,
+            norm_mode: self.norm_mode,
+        })
+    }
+}
+
+/// The three feature maps a [`ResNet`] returns.
+#[derive(Debug, Clone)]
+pub struct ResNetFeatures<B: Backend> {
+    /// Output of `layer2`, stride 8.
+    pub s3: Tensor<B, 4>,
+    /// Output of `layer3`, stride 16.
+    pub s4: Tensor<B, 4>,
+    /// Output of `layer4`, stride 32.
+    pub s5: Tensor<B, 4>,
+}
+
+/// A ResNet backbone without its classification head.
+#[derive(Module, Debug)]
+pub struct ResNet<B: Backend> {
+    pub(crate) conv1: Conv2d<B>,
+    pub(crate) bn1: BatchNorm<B>,
+    maxpool: MaxPool2d,
+    pub(crate) layer1: Vec<ResidualBlock<B>>,
+    pub(crate) layer2: Vec<ResidualBlock<B>>,
+    pub(crate) layer3: Vec<ResidualBlock<B>>,
+    pub(crate) layer4: Vec<ResidualBlock<B>>,
+    #[module(skip)]
+    norm_mode: BatchNormMode,
+}
+
+impl<B: Backend> ResNet<B> {
+    /// Runs the network.
+    ///
+    /// # Shapes
+    /// - `image`: `[batch, 3, H, W]` (ImageNet-normalised RGB)
+    /// - returns `s3`: `[batch, C3, ⌈H/8⌉, ⌈W/8⌉]`, `s4`: `[batch, C4, ⌈H/16⌉, ⌈W/16⌉]`,
+    ///   `s5`: `[batch, C5, ⌈H/32⌉, ⌈W/32⌉]` with `[C3, C4, C5]` = [`ResNet::out_channels`]
+    ///   (`[512, 1024, 2048]` for the standard ResNet-50, `[128, 256, 512]` for ResNet-18/34).
+    pub fn forward(&self, image: Tensor<B, 4>) -> ResNetFeatures<B> {
+        let x = relu(norm(&self.bn1, self.conv1.forward(image), self.norm_mode));
+        let x = self.maxpool.forward(x);
+        let x = self.run_stage(&self.layer1, x);
+        let s3 = self.run_stage(&self.layer2, x);
+        let s4 = self.run_stage(&self.layer3, s3.clone());
+        let s5 = self.run_stage(&self.layer4, s4.clone());
+        ResNetFeatures { s3, s4, s5 }
+    }
+
+    /// Channels of S3, S4 and S5.
+    pub fn out_channels(&self) -> [usize; 3] {
+        [&self.layer2, &self.layer3, &self.layer4]
+            .map(|layer| layer.last().map_or(0, ResidualBlock::out_channels))
+    }
+
+    /// The BatchNorm behaviour in use.
+    pub fn norm_mode(&self) -> BatchNormMode {
+        self.norm_mode
+    }
+
+    /// Switches the BatchNorm behaviour, e.g. to [`BatchNormMode::FrozenStats`] after loading
+    /// pretrained weights.
+    pub fn with_norm_mode(mut self, mode: BatchNormMode) -> Self {
+        self.norm_mode = mode;
+        self
+    }
+
+    fn run_stage(&self, layer: &[ResidualBlock<B>], x: Tensor<B, 4>) -> Tensor<B, 4> {
+        layer
+            .iter()
+            .fold(x, |x, block| block.forward(x, self.norm_mode))
+    }
+}
+
+/// One residual block: a basic block (two 3×3 convolutions) when `conv3` is absent, a bottleneck
+/// (1×1, 3×3 with the stride, 1×1) when present.
+#[derive(Module, Debug)]
+pub struct ResidualBlock<B: Backend> {
+    pub(crate) conv1: Conv2d<B>,
+    pub(crate) bn1: BatchNorm<B>,
+    pub(crate) conv2: Conv2d<B>,
+    pub(crate) bn2: BatchNorm<B>,
+    pub(crate) conv3: Option<Conv2d<B>>,
+    pub(crate) bn3: Option<BatchNorm<B>>,
+    pub(crate) downsample: Option<Downsample<B>>,
+}
+
+impl<B: Backend> ResidualBlock<B> {
+    fn new(
+        depth: ResNetDepth,
+        in_c: usize,
+        planes: usize,
+        stride: usize,
+        device: &B::Device,
+    ) -> Self {
+        let out_c = planes * depth.expansion();
+        let downsample = (stride != 1 || in_c != out_c).then(|| Downsample {
+            conv: conv(in_c, out_c, 1, stride, device),
+            bn: BatchNormConfig::new(out_c).init(device),
+        });
+        let bn = |c: usize| BatchNormConfig::new(c).init(device);
+        match depth {
+            ResNetDepth::R18 | ResNetDepth::R34 => Self {
+                conv1: conv(in_c, planes, 3, stride, device),
+                bn1: bn(planes),
+                conv2: conv(planes, planes, 3, 1, device),
+                bn2: bn(planes),
+                conv3: None,
+                bn3: None,
+                downsample,
+            },
+            ResNetDepth::R50 => Self {
+                conv1: conv(in_c, planes, 1, 1, device),
+                bn1: bn(planes),
+                conv2: conv(planes, planes, 3, stride, device),
+                bn2: bn(planes),
+                conv3: Some(conv(planes, out_c, 1, 1, device)),
+                bn3: Some(bn(out_c)),
+                downsample,
+            },
+        }
+    }
+
+    fn out_channels(&self) -> usize {
+        self.conv3.as_ref().unwrap_or(&self.conv2).weight.dims()[0]
+    }
+
+    fn forward(&self, x: Tensor<B, 4>, mode: BatchNormMode) -> Tensor<B, 4> {
+        let identity = match &self.downsample {
+            Some(d) => norm(&d.bn, d.conv.forward(x.clone()), mode),
+            None => x.clone(),
+        };
+        let y = relu(norm(&self.bn1, self.conv1.forward(x), mode));
+        let y = norm(&self.bn2, self.conv2.forward(y), mode);
+        let y = match (&self.conv3, &self.bn3) {
+            (Some(c), Some(b)) => norm(b, c.forward(relu(y)), mode),
+            _ => y,
+        };
+        relu(y + identity)
+    }
+}
+
+/// The projection shortcut (1×1 convolution with the block's stride, then BatchNorm); torchvision
+/// names it `downsample.0` / `downsample.1`.
+#[derive(Module, Debug)]
+pub struct Downsample<B: Backend> {
+    pub(crate) conv: Conv2d<B>,
+    pub(crate) bn: BatchNorm<B>,
+}
+
+/// A bias-free k×k convolution with "same"-style padding `k / 2`, initialised as torchvision does.
+fn conv<B: Backend>(
+    in_c: usize,
+    out_c: usize,
+    k: usize,
+    stride: usize,
+    device: &B::Device,
+) -> Conv2d<B> {
+    let p = k / 2;
+    Conv2dConfig::new([in_c, out_c], [k, k])
+        .with_stride([stride, stride])
+        .with_padding(PaddingConfig2d::Explicit(p, p, p, p))
+        .with_bias(false)
+        .with_initializer(Initializer::KaimingNormal {
+            gain: 2f64.sqrt(),
+            fan_out_only: true,
+        })
+        .init(device)
+}
+
+/// BatchNorm in the given mode; `FrozenStats` folds the running statistics into a per-channel
+/// affine map so no statistics are computed or updated.
+fn norm<B: Backend>(bn: &BatchNorm<B>, x: Tensor<B, 4>, mode: BatchNormMode) -> Tensor<B, 4> {
+    match mode {
+        BatchNormMode::Batch => bn.forward(x),
+        BatchNormMode::FrozenStats => {
+            let device = x.device();
+            let c = x.dims()[1];
+            let mean = bn.running_mean.value().to_device(&device);
+            let var = bn.running_var.value().to_device(&device);
+            let scale = bn.gamma.val() / (var + bn.epsilon).sqrt();
+            let shift = bn.beta.val() - mean * scale.clone();
+            x * scale.reshape([1, c, 1, 1]) + shift.reshape([1, c, 1, 1])
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testing::{TestAutodiff, assert_every_param_has_grad, copy_weights};
+    use burn::backend::{Autodiff, Flex, NdArray};
+    use burn::module::RunningState;
+    use burn::tensor::{Distribution, Tolerance};
+    use burn_store::ModuleSnapshot;
+
+    type Nd = NdArray<f32>;
+
+    fn shapes(depth: ResNetDepth, width: usize) {
+        let device = Default::default();
+        let cfg = ResNetConfig::new(depth).with_base_width(width);
+        let net = cfg.init::<Nd>(&device).unwrap();
+        assert_eq!(net.out_channels(), cfg.out_channels());
+        let x = Tensor::<Nd, 4>::random([2, 3, 64, 96], Distribution::Normal(0.0, 1.0), &device);
+        let f = net.forward(x);
+        let [c3, c4, c5] = cfg.out_channels();
+        assert_eq!(f.s3.dims(), [2, c3, 8, 12]);
+        assert_eq!(f.s4.dims(), [2, c4, 4, 6]);
+        assert_eq!(f.s5.dims(), [2, c5, 2, 3]);
+    }
+
+    #[test]
+    fn resnet18_shapes() {
+        shapes(ResNetDepth::R18, 4);
+    }
+
+    #[test]
+    fn resnet34_shapes() {
+        shapes(ResNetDepth::R34, 4);
+    }
+
+    #[test]
+    fn resnet50_shapes() {
+        shapes(ResNetDepth::R50, 2);
+        assert_eq!(
+            ResNetConfig::new(ResNetDepth::R50).out_channels(),
+            [512, 1024, 2048]
+        );
+    }
+
+    #[test]
+    fn odd_input_sizes_round_up() {
+        let device = Default::default();
+        let net = ResNetConfig::new(ResNetDepth::R18)
+            .with_base_width(2)
+            .init::<Nd>(&device)
+            .unwrap();
+        let f = net.forward(Tensor::zeros([1, 3, 33, 50], &device));
+        assert_eq!(f.s3.dims()[2..], [5, 7]);
+        assert_eq!(f.s4.dims()[2..], [3, 4]);
+        assert_eq!(f.s5.dims()[2..], [2, 2]);
+    }
+
+    #[test]
+    fn zero_width_is_an_error() {
+        let err = ResNetConfig::new(ResNetDepth::R18)
+            .with_base_width(0)
+            .init::<Nd>(&Default::default())
+            .unwrap_err();
+        assert_eq!(err, ResNetError::ZeroWidth(0));
+    }
+
+    #[test]
+    fn standard_resnet50_parameter_count_matches_torchvision() {
+        // torchvision's resnet50 has 25,557,032 parameters, of which the fc head holds
+        // 2048 · 1000 + 1000 = 2,049,000. Burn also counts the BatchNorm running mean and
+        // variance, which have as many elements as γ and β: 2 · 26,560 over the 53 norms.
+        let net = ResNetConfig::new(ResNetDepth::R50)
+            .init::<Nd>(&Default::default())
+            .unwrap();
+        let norm_channels: usize = net
+            .collect(None, None, false)
+            .iter()
+            .filter(|s| s.full_path().ends_with(".gamma"))
+            .map(|s| s.shape.num_elements())
+            .sum();
+        assert_eq!(norm_channels, 26_560);
+        assert_eq!(net.num_params(), 25_557_032 - 2_049_000 + 2 * norm_channels);
+    }
+
+    #[test]
+    fn frozen_stats_use_running_statistics() {
+        let device = Default::default();
+        let mut bn = BatchNormConfig::new(2).init::<Autodiff<Nd>>(&device);
+        bn.running_mean = RunningState::new(Tensor::from_floats([1.0, -2.0], &device));
+        bn.running_var = RunningState::new(Tensor::from_floats([4.0, 0.25], &device));
+        let x = Tensor::<Autodiff<Nd>, 4>::from_floats([[[[3.0]], [[-1.0]]]], &device);
+        let y = norm(&bn, x, BatchNormMode::FrozenStats);
+        let eps = 1e-5f32;
+        let expected = [2.0 / (4.0 + eps).sqrt(), 1.0 / (0.25 + eps).sqrt()];
+        y.into_data().assert_approx_eq::<f32>(
+            &TensorData::new(expected.to_vec(), [1, 2, 1, 1]),
+            Tolerance::default(),
+        );
+        // No statistics were folded into the running averages.
+        bn.running_mean
+            .value()
+            .into_data()
+            .assert_eq(&TensorData::from([1.0f32, -2.0]), false);
+    }
+
+    fn grads_reach_all(mode: BatchNormMode) {
+        let device = Default::default();
+        TestAutodiff::seed(&device, 7);
+        // Width 4: at width 2 a block of two channels can be dead (all ReLU inputs negative) under
+        // frozen unit statistics, which is a property of the tiny net, not a missing gradient path.
+        let net = ResNetConfig::new(ResNetDepth::R50)
+            .with_base_width(4)
+            .with_norm_mode(mode)
+            .init::<TestAutodiff>(&device)
+            .unwrap();
+        let x = Tensor::random([2, 3, 64, 64], Distribution::Normal(0.0, 1.0), &device);
+        let f = net.forward(x);
+        let loss = f.s3.powi_scalar(2).mean() + f.s4.powi_scalar(2).mean() + f.s5.mean();
+        let grads = loss.backward();
+        // Stem conv + γ/β (3), 16 bottlenecks × 3 convs × 3 tensors, 4 shortcuts × 3.
+        assert_eq!(
+            assert_every_param_has_grad(&net, &grads),
+            3 + 16 * 9 + 4 * 3
+        );
+    }
+
+    #[test]
+    fn gradients_reach_every_parameter_batch_stats() {
+        grads_reach_all(BatchNormMode::Batch);
+    }
+
+    #[test]
+    fn gradients_reach_every_parameter_frozen_stats() {
+        grads_reach_all(BatchNormMode::FrozenStats);
+    }
+
+    #[test]
+    fn flex_matches_ndarray() {
+        let nd_dev = Default::default();
+        let cfg = ResNetConfig::new(ResNetDepth::R50).with_base_width(2);
+        let nd_net = cfg.init::<Nd>(&nd_dev).unwrap();
+        let flex_dev = Default::default();
+        let mut flex_net = cfg.init::<Flex>(&flex_dev).unwrap();
+        copy_weights(&nd_net, &mut flex_net);
+        // With unit running statistics an untrained net amplifies its input (S5 ≈ 100 for a unit
+        // input); it is positively homogeneous (no biases, β = 0), so a 0.01-scaled input gives
+        // O(1) features on which an absolute 1e-4 tolerance is meaningful.
+        let x = Tensor::<Nd, 4>::random([1, 3, 64, 96], Distribution::Normal(0.0, 0.01), &nd_dev);
+        let a = nd_net.forward(x.clone());
+        let b = flex_net.forward(Tensor::from_data(x.into_data(), &flex_dev));
+        let peak = a.s5.clone().abs().max().into_scalar();
+        assert!(peak > 0.1 && peak < 100.0, "S5 peak {peak}");
+        for (a, b) in [(a.s3, b.s3), (a.s4, b.s4), (a.s5, b.s5)] {
+            a.into_data()
+                .assert_approx_eq::<f32>(&b.into_data(), Tolerance::absolute(1e-4));
+        }
+    }
+}

@@ -1,0 +1,3 @@
+//! Custom Burn ops.
+
+pub mod selective_scan;

@@ -1,0 +1,70 @@
+//! Shared checks for the unit tests of the network modules: gradient coverage and weight copies
+//! across backends.
+
+use burn::backend::{Autodiff, NdArray};
+use burn::module::{Module, ModuleVisitor, Param};
+use burn::prelude::*;
+use burn::tensor::backend::AutodiffBackend;
+use burn_store::ModuleSnapshot;
+
+/// The autodiff backend the gradient tests run on.
+pub type TestAutodiff = Autodiff<NdArray<f32>>;
+
+struct GradCheck<'a> {
+    grads: &'a <TestAutodiff as AutodiffBackend>::Gradients,
+    checked: usize,
+    missing: Vec<String>,
+}
+
+impl ModuleVisitor<TestAutodiff> for GradCheck<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<TestAutodiff, D>>) {
+        let value = param.val();
+        // Running statistics are visited too but never require gradients.
+        if !value.is_require_grad() {
+            return;
+        }
+        self.checked += 1;
+        let magnitude = value.grad(self.grads).map(|g| g.abs().sum().into_scalar());
+        match magnitude {
+            Some(m) if m.is_finite() && m > 0.0 => {}
+            other => self
+                .missing
+                .push(format!("{:?} {:?}: {other:?}", param.id, value.dims())),
+        }
+    }
+}
+
+/// Asserts that every trainable parameter of `module` has a finite, non-zero gradient and returns
+/// how many parameter tensors were checked.
+pub fn assert_every_param_has_grad<M: Module<TestAutodiff>>(
+    module: &M,
+    grads: &<TestAutodiff as AutodiffBackend>::Gradients,
+) -> usize {
+    let mut check = GradCheck {
+        grads,
+        checked: 0,
+        missing: Vec::new(),
+    };
+    module.visit(&mut check);
+    assert!(
+        check.missing.is_empty(),
+        "parameters without gradient: {:#?}",
+        check.missing
+    );
+    check.checked
+}
+
+/// Copies every tensor of `from` into `to` (same architecture, possibly another backend).
+pub fn copy_weights<B1, B2, M1, M2>(from: &M1, to: &mut M2)
+where
+    B1: Backend,
+    B2: Backend,
+    M1: ModuleSnapshot<B1>,
+    M2: ModuleSnapshot<B2>,
+{
+    let result = to.apply(from.collect(None, None, false), None, None, false);
+    assert!(
+        result.errors.is_empty() && result.missing.is_empty() && result.unused.is_empty(),
+        "{result}"
+    );
+}
