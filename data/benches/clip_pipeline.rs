@@ -21,16 +21,46 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let dir = tempfile::tempdir()?;
     // (name, source width, height, from disk (JPEG) or rendered in memory, preset, frames timed)
     let cases = [
-        ("small (512x128 JPEG -> 128x512)", 512, 128, true, ClipConfig::small(), 120),
-        ("small (512x128 rendered -> 128x512)", 512, 128, false, ClipConfig::small(), 120),
-        ("small (3760x480 JPEG -> 128x512)", 3760, 480, true, ClipConfig::small(), 40),
-        ("paper (3760x480 JPEG -> 480x4160)", 3760, 480, true, ClipConfig::paper(), 30),
+        (
+            "small (512x128 JPEG -> 128x512)",
+            512,
+            128,
+            true,
+            ClipConfig::small(),
+            120,
+        ),
+        (
+            "small (512x128 rendered -> 128x512)",
+            512,
+            128,
+            false,
+            ClipConfig::small(),
+            120,
+        ),
+        (
+            "small (3760x480 JPEG -> 128x512)",
+            3760,
+            480,
+            true,
+            ClipConfig::small(),
+            40,
+        ),
+        (
+            "paper (3760x480 JPEG -> 480x4160)",
+            3760,
+            480,
+            true,
+            ClipConfig::paper(),
+            30,
+        ),
     ];
     println!(
         "clip pipeline throughput, {} CPU threads available",
         std::thread::available_parallelism().map_or(1, |n| n.get())
     );
-    println!("per frame on one thread (CPU time): decode (or render), then extend+resize+normalise;");
+    println!(
+        "per frame on one thread (CPU time): decode (or render), then extend+resize+normalise;"
+    );
     println!("then wall-clock");
     println!("frames/s through the background loader (clips of the preset's length, augmented)");
     println!(
@@ -38,7 +68,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "case", "decode ms", "transf ms", "1 thread f/s", "loader 1 w f/s", "loader 2 w f/s"
     );
     for (i, (name, width, height, from_disk, config, frames)) in cases.into_iter().enumerate() {
-        let synth = SynthConfig { width, height, frames: FRAMES, ..SynthConfig::default() };
+        let synth = SynthConfig {
+            width,
+            height,
+            frames: FRAMES,
+            ..SynthConfig::default()
+        };
         let generator = SynthSequence::new(&synth, 7, format!("bench{i}"))?;
         let sequence = if from_disk {
             let seq_dir = dir.path().join(format!("seq{i}"));
@@ -48,8 +83,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             generator.into_sequence()?
         };
         let (decode, transform) = stage_times(&sequence, &config, frames)?;
-        let loader: Vec<f64> =
-            [1, 2].iter().map(|&w| loader_rate(&sequence, &config, w, frames)).collect::<Result<_, _>>()?;
+        let loader: Vec<f64> = [1, 2]
+            .iter()
+            .map(|&w| loader_rate(&sequence, &config, w, frames))
+            .collect::<Result<_, _>>()?;
         println!(
             "{name:<38} {:>10.2} {:>10.2} {:>12.1} {:>14.1} {:>14.1}",
             decode * 1e3,
@@ -69,7 +106,13 @@ fn stage_times(
     config: &ClipConfig,
     frames: usize,
 ) -> Result<(f64, f64), Box<dyn std::error::Error>> {
-    let aug = Augmentation { roll: 0.3, flip: true, brightness: 1.1, contrast: 0.9, saturation: 1.1 };
+    let aug = Augmentation {
+        roll: 0.3,
+        flip: true,
+        brightness: 1.1,
+        contrast: 0.9,
+        saturation: 1.1,
+    };
     let plan = Plan::new(config, sequence.width, sequence.height, aug)?;
     let (mut decode, mut transform, mut checksum) = (0.0, 0.0, 0.0f64);
     for k in 0..frames {
@@ -93,9 +136,16 @@ fn now() -> f64 {
     static START: std::sync::OnceLock<Instant> = std::sync::OnceLock::new();
     let cpu = std::fs::read_to_string("/proc/thread-self/schedstat")
         .ok()
-        .and_then(|s| s.split_whitespace().next().and_then(|v| v.parse::<f64>().ok()))
+        .and_then(|s| {
+            s.split_whitespace()
+                .next()
+                .and_then(|v| v.parse::<f64>().ok())
+        })
         .filter(|&ns| ns > 0.0);
-    cpu.map_or_else(|| START.get_or_init(Instant::now).elapsed().as_secs_f64(), |ns| ns * 1e-9)
+    cpu.map_or_else(
+        || START.get_or_init(Instant::now).elapsed().as_secs_f64(),
+        |ns| ns * 1e-9,
+    )
 }
 
 /// Frames per second delivered by the background loader with `workers` threads.
@@ -105,7 +155,11 @@ fn loader_rate(
     workers: usize,
     frames: usize,
 ) -> Result<f64, Box<dyn std::error::Error>> {
-    let config = ClipConfig { workers, queue: 4, ..config.clone() };
+    let config = ClipConfig {
+        workers,
+        queue: 4,
+        ..config.clone()
+    };
     let mut loader = ClipLoader::new(Arc::new(vec![sequence.clone()]), &config, 0)?;
     loader.next_clip()?; // start-up
     let t0 = Instant::now();

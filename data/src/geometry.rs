@@ -47,7 +47,10 @@ impl BBox {
 
     /// The same box moved horizontally by `dx`.
     pub fn shifted(&self, dx: f64) -> Self {
-        Self { x: self.x + dx, ..*self }
+        Self {
+            x: self.x + dx,
+            ..*self
+        }
     }
 
     /// Area of the intersection with `other` (0 when disjoint).
@@ -73,7 +76,11 @@ impl BBox {
         let ch = self.bottom().max(other.bottom()) - self.y.min(other.y);
         let hull = cw * ch;
         let iou = if union > 0.0 { inter / union } else { 0.0 };
-        if hull > 0.0 { iou - (hull - union) / hull } else { iou }
+        if hull > 0.0 {
+            iou - (hull - union) / hull
+        } else {
+            iou
+        }
     }
 
     /// IoU on a panorama of width `width`: the best IoU over horizontal shifts of `other` by
@@ -88,7 +95,10 @@ impl BBox {
     /// The box moved by a multiple of `width` so that its left edge lies in `[0, W)`.
     /// Its width is kept: a box crossing the seam then extends past the right edge.
     pub fn wrapped(&self, width: f64) -> Self {
-        Self { x: self.x.rem_euclid(width), ..*self }
+        Self {
+            x: self.x.rem_euclid(width),
+            ..*self
+        }
     }
 }
 
@@ -144,7 +154,11 @@ mod tests {
         assert!((circular_dx(30.0, 10.0, 100.0) - 20.0).abs() < 1e-12);
         let a = BBox::new(-5.0, 0.0, 10.0, 10.0).wrapped(100.0);
         assert!((a.x - 95.0).abs() < 1e-12);
-        let d = circular_center_distance(&BBox::new(0.0, 0.0, 2.0, 2.0), &BBox::new(98.0, 3.0, 2.0, 2.0), 100.0);
+        let d = circular_center_distance(
+            &BBox::new(0.0, 0.0, 2.0, 2.0),
+            &BBox::new(98.0, 3.0, 2.0, 2.0),
+            100.0,
+        );
         assert!((d - (4.0f64 + 9.0).sqrt()).abs() < 1e-12);
     }
 }

@@ -10,7 +10,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 use omnitrack_data::dataset::split::{detect_format, read_sequence, sequence_names};
 use omnitrack_data::dataset::{Format, Loaded, ReadOptions};
 use omnitrack_data::preview::write_preview;
-use omnitrack_data::synth::{DEFAULT_SEED, DEFAULT_TRAIN_SEQUENCES, SynthConfig, SynthSequence, SynthSplit};
+use omnitrack_data::synth::{
+    DEFAULT_SEED, DEFAULT_TRAIN_SEQUENCES, SynthConfig, SynthSequence, SynthSplit,
+};
 
 /// Data-set tools of OmniTrack++: make the synthetic 360° data set, check and preview any
 /// MOTChallenge-layout or JRDB data set.
@@ -163,8 +165,11 @@ fn load(args: &DataArgs) -> Result<Vec<Loaded>> {
         visible_only: !args.all_occlusions,
         ..ReadOptions::default()
     };
-    let names =
-        if args.sequences.is_empty() { sequence_names(&args.data, format, &options)? } else { args.sequences.clone() };
+    let names = if args.sequences.is_empty() {
+        sequence_names(&args.data, format, &options)?
+    } else {
+        args.sequences.clone()
+    };
     let mut out = Vec::with_capacity(names.len());
     for name in &names {
         let loaded = read_sequence(&args.data, name, format, &options)?;
@@ -198,8 +203,15 @@ fn decode_all(sequence: &omnitrack_data::sequence::Sequence, skip: bool) -> Resu
             Ok(image) if image.dimensions() == (sequence.width, sequence.height) => {}
             Ok(image) => {
                 let (w, h) = image.dimensions();
-                let place = frame.image.path().map_or_else(|| sequence.name.clone(), |p| p.display().to_string());
-                anyhow::bail!("{place}: image is {w}x{h}, the sequence is {}x{}", sequence.width, sequence.height);
+                let place = frame
+                    .image
+                    .path()
+                    .map_or_else(|| sequence.name.clone(), |p| p.display().to_string());
+                anyhow::bail!(
+                    "{place}: image is {w}x{h}, the sequence is {}x{}",
+                    sequence.width,
+                    sequence.height
+                );
             }
             Err(e) if skip => {
                 eprintln!("warning: {e}");
@@ -221,8 +233,11 @@ fn check(args: &CheckArgs) -> Result<()> {
         if args.decode {
             skipped += decode_all(s, args.data.skip_bad_frames)?;
         }
-        let ids: std::collections::HashSet<u64> =
-            s.frames.iter().flat_map(|f| f.annotations.iter().map(|a| a.id)).collect();
+        let ids: std::collections::HashSet<u64> = s
+            .frames
+            .iter()
+            .flat_map(|f| f.annotations.iter().map(|a| a.id))
+            .collect();
         println!(
             "{}: {} frames, {}x{}, {} boxes, {} identities",
             s.name,
@@ -248,12 +263,15 @@ fn synth(args: &SynthArgs) -> Result<()> {
         motion_scale: args.motion,
         ..SynthConfig::default()
     };
-    config.validate().map_err(|m| anyhow::anyhow!("invalid synthetic data settings: {m}"))?;
+    config
+        .validate()
+        .map_err(|m| anyhow::anyhow!("invalid synthetic data settings: {m}"))?;
     let split = match args.split {
         Split::Train => SynthSplit::Train,
         Split::Test => SynthSplit::Test,
     };
-    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
     let total = u64::from(args.sequences) * args.frames as u64;
     let bar = progress_bar(total);
     for i in 0..args.sequences {
@@ -266,7 +284,12 @@ fn synth(args: &SynthArgs) -> Result<()> {
         }
     }
     bar.finish_and_clear();
-    eprintln!("wrote {} {split} sequences of {} frames to {}", args.sequences, args.frames, args.out.display());
+    eprintln!(
+        "wrote {} {split} sequences of {} frames to {}",
+        args.sequences,
+        args.frames,
+        args.out.display()
+    );
     Ok(())
 }
 
@@ -278,7 +301,9 @@ fn write_sequence_preview(sequence: SynthSequence, out: &Path) -> Result<()> {
 
 fn progress_bar(total: u64) -> ProgressBar {
     let bar = ProgressBar::new(total);
-    if let Ok(style) = ProgressStyle::with_template("{msg:>18} [{bar:40}] {pos}/{len} frames, {per_sec}, eta {eta}") {
+    if let Ok(style) = ProgressStyle::with_template(
+        "{msg:>18} [{bar:40}] {pos}/{len} frames, {per_sec}, eta {eta}",
+    ) {
         bar.set_style(style.progress_chars("=> "));
     }
     bar

@@ -33,18 +33,31 @@ pub fn contact_sheet(sequence: &Sequence, indices: &[usize]) -> Result<RgbImage>
     let mut sheet = RgbImage::from_pixel(w, n * h + (n - 1) * GAP, Rgb([255, 255, 255]));
     for (k, &i) in indices.iter().enumerate() {
         let frame = sequence.frames.get(i).ok_or_else(|| {
-            DataError::invalid(&sequence.name, format!("frame index {i} outside its {} frames", sequence.len()))
+            DataError::invalid(
+                &sequence.name,
+                format!("frame index {i} outside its {} frames", sequence.len()),
+            )
         })?;
         let mut image = frame.image.load()?;
         if image.dimensions() != (w, h) {
-            let m =
-                format!("frame {} is {}x{}, the sequence says {w}x{h}", frame.number, image.width(), image.height());
+            let m = format!(
+                "frame {} is {}x{}, the sequence says {w}x{h}",
+                frame.number,
+                image.width(),
+                image.height()
+            );
             return Err(DataError::invalid(&sequence.name, m));
         }
         for a in &frame.annotations {
             draw_annotation(&mut image, a);
         }
-        draw_text(&mut image, 2, 2, &format!("{} #{}", sequence.name, frame.number), Rgb([255, 255, 255]));
+        draw_text(
+            &mut image,
+            2,
+            2,
+            &format!("{} #{}", sequence.name, frame.number),
+            Rgb([255, 255, 255]),
+        );
         image::imageops::replace(&mut sheet, &image, 0, i64::from(k as u32 * (h + GAP)));
     }
     Ok(sheet)
@@ -56,7 +69,9 @@ pub fn write_preview(sequence: &Sequence, count: usize, path: &Path) -> Result<(
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
     }
-    sheet.save(path).map_err(|e| DataError::invalid(path, format!("cannot write PNG: {e}")))
+    sheet
+        .save(path)
+        .map_err(|e| DataError::invalid(path, format!("cannot write PNG: {e}")))
 }
 
 /// A bright colour for identity `id`, the same in every frame.
@@ -73,7 +88,10 @@ pub fn draw_annotation(image: &mut RgbImage, a: &Annotation) {
     let w = i64::from(image.width());
     let b = a.bbox;
     let (x0, y0) = (b.x.round() as i64, b.y.round() as i64);
-    let (x1, y1) = ((b.right().round() as i64 - 1).max(x0), (b.bottom().round() as i64 - 1).max(y0));
+    let (x1, y1) = (
+        (b.right().round() as i64 - 1).max(x0),
+        (b.bottom().round() as i64 - 1).max(y0),
+    );
     for shift in [0, -w] {
         if x1 + shift >= 0 && x0 + shift < w {
             draw_rect(image, x0 + shift, y0, x1 + shift, y1, colour);
@@ -105,7 +123,9 @@ fn put(image: &mut RgbImage, x: i64, y: i64, colour: Rgb<u8>) {
 /// on any background.
 pub fn draw_text(image: &mut RgbImage, x: i64, y: i64, text: &str, colour: Rgb<u8>) {
     for (k, ch) in text.chars().enumerate() {
-        let Some(glyph) = font8x8::BASIC_FONTS.get(ch) else { continue };
+        let Some(glyph) = font8x8::BASIC_FONTS.get(ch) else {
+            continue;
+        };
         let gx = x + 8 * k as i64;
         for (row, bits) in glyph.iter().enumerate() {
             for col in 0..8 {
@@ -136,7 +156,11 @@ mod tests {
     #[test]
     fn seam_box_is_drawn_on_both_sides() {
         let mut img = RgbImage::new(100, 40);
-        let a = Annotation { id: 3, bbox: BBox::new(90.0, 10.0, 20.0, 20.0), visibility: 1.0 };
+        let a = Annotation {
+            id: 3,
+            bbox: BBox::new(90.0, 10.0, 20.0, 20.0),
+            visibility: 1.0,
+        };
         draw_annotation(&mut img, &a);
         let c = id_colour(3);
         assert_eq!(*img.get_pixel(95, 29), c, "right piece bottom edge");
@@ -156,10 +180,21 @@ mod tests {
                 annotations: vec![],
             })
             .collect();
-        let seq = Sequence { name: "s".into(), width: 64, height: 16, frame_rate: 1.0, frames };
+        let seq = Sequence {
+            name: "s".into(),
+            width: 64,
+            height: 16,
+            frame_rate: 1.0,
+            frames,
+        };
         let sheet = contact_sheet(&seq, &[0, 2]).unwrap();
         assert_eq!(sheet.dimensions(), (64, 2 * 16 + GAP));
-        assert!(contact_sheet(&seq, &[5]).unwrap_err().to_string().contains("outside"));
+        assert!(
+            contact_sheet(&seq, &[5])
+                .unwrap_err()
+                .to_string()
+                .contains("outside")
+        );
         assert!(contact_sheet(&seq, &[]).is_err());
     }
 }

@@ -71,8 +71,8 @@ impl ImageSource {
 /// Decodes an image file to 8-bit RGB; the error names the file.
 pub fn load_rgb(path: &Path) -> Result<RgbImage> {
     let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
-    let image =
-        image::load_from_memory(&bytes).map_err(|e| DataError::invalid(path, format!("cannot decode image: {e}")))?;
+    let image = image::load_from_memory(&bytes)
+        .map_err(|e| DataError::invalid(path, format!("cannot decode image: {e}")))?;
     Ok(image.into_rgb8())
 }
 
@@ -121,10 +121,16 @@ impl Sequence {
     /// folder in the error.
     pub fn validate(&self, origin: &Path) -> Result<()> {
         if self.frames.is_empty() {
-            return Err(DataError::invalid(origin, format!("sequence {} has no frames", self.name)));
+            return Err(DataError::invalid(
+                origin,
+                format!("sequence {} has no frames", self.name),
+            ));
         }
         if self.width == 0 || self.height == 0 {
-            return Err(DataError::invalid(origin, format!("image size {}x{} is empty", self.width, self.height)));
+            return Err(DataError::invalid(
+                origin,
+                format!("image size {}x{} is empty", self.width, self.height),
+            ));
         }
         for frame in &self.frames {
             validate_annotations(&frame.annotations)
@@ -144,7 +150,10 @@ fn validate_annotations(annotations: &[Annotation]) -> std::result::Result<(), S
     for (i, a) in annotations.iter().enumerate() {
         let b = a.bbox;
         if ![b.x, b.y, b.w, b.h].iter().all(|v| v.is_finite()) || b.w <= 0.0 || b.h <= 0.0 {
-            return Err(format!("box of id {} has non-positive or non-finite size: {b:?}", a.id));
+            return Err(format!(
+                "box of id {} has non-positive or non-finite size: {b:?}",
+                a.id
+            ));
         }
         if annotations[..i].iter().any(|o| o.id == a.id) {
             return Err(format!("id {} appears twice", a.id));
@@ -159,26 +168,54 @@ mod tests {
 
     fn frame(annotations: Vec<Annotation>) -> Frame {
         let image = ImageSource::Memory(Arc::new(RgbImage::new(4, 2)));
-        Frame { number: 1, timestamp: 0.0, image, annotations }
+        Frame {
+            number: 1,
+            timestamp: 0.0,
+            image,
+            annotations,
+        }
     }
 
     fn ann(id: u64, w: f64) -> Annotation {
-        Annotation { id, bbox: BBox::new(1.0, 0.0, w, 1.0), visibility: 1.0 }
+        Annotation {
+            id,
+            bbox: BBox::new(1.0, 0.0, w, 1.0),
+            visibility: 1.0,
+        }
     }
 
     fn seq(frames: Vec<Frame>) -> Sequence {
-        Sequence { name: "s".into(), width: 4, height: 2, frame_rate: 10.0, frames }
+        Sequence {
+            name: "s".into(),
+            width: 4,
+            height: 2,
+            frame_rate: 10.0,
+            frames,
+        }
     }
 
     #[test]
     fn validate_accepts_good_and_rejects_bad() {
         let origin = Path::new("somewhere/seq");
-        assert!(seq(vec![frame(vec![ann(1, 2.0), ann(2, 1.0)])]).validate(origin).is_ok());
+        assert!(
+            seq(vec![frame(vec![ann(1, 2.0), ann(2, 1.0)])])
+                .validate(origin)
+                .is_ok()
+        );
         let empty = seq(vec![]).validate(origin).unwrap_err().to_string();
-        assert!(empty.contains("somewhere/seq") && empty.contains("no frames"), "{empty}");
-        let zero = seq(vec![frame(vec![ann(1, 0.0)])]).validate(origin).unwrap_err().to_string();
+        assert!(
+            empty.contains("somewhere/seq") && empty.contains("no frames"),
+            "{empty}"
+        );
+        let zero = seq(vec![frame(vec![ann(1, 0.0)])])
+            .validate(origin)
+            .unwrap_err()
+            .to_string();
         assert!(zero.contains("non-positive"), "{zero}");
-        let dup = seq(vec![frame(vec![ann(3, 1.0), ann(3, 2.0)])]).validate(origin).unwrap_err().to_string();
+        let dup = seq(vec![frame(vec![ann(3, 1.0), ann(3, 2.0)])])
+            .validate(origin)
+            .unwrap_err()
+            .to_string();
         assert!(dup.contains("id 3 appears twice"), "{dup}");
     }
 
@@ -186,7 +223,10 @@ mod tests {
     fn load_names_a_missing_or_corrupt_file() {
         let dir = tempfile::tempdir().unwrap();
         let missing = dir.path().join("nope.jpg");
-        let err = ImageSource::Path(missing.clone()).load().unwrap_err().to_string();
+        let err = ImageSource::Path(missing.clone())
+            .load()
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("nope.jpg"), "{err}");
         let corrupt = dir.path().join("bad.png");
         std::fs::write(&corrupt, b"not a png").unwrap();
@@ -202,6 +242,9 @@ mod tests {
         let path = dir.path().join("a.png");
         img.save(&path).unwrap();
         assert_eq!(ImageSource::Path(path).load().unwrap(), img);
-        assert_eq!(ImageSource::Memory(Arc::new(img.clone())).load().unwrap(), img);
+        assert_eq!(
+            ImageSource::Memory(Arc::new(img.clone())).load().unwrap(),
+            img
+        );
     }
 }

@@ -11,28 +11,78 @@ fn data() -> Command {
 fn synth_check_preview_round() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("synth");
-    let args = ["synth", "--sequences", "2", "--frames", "5", "--width", "128", "--height", "32", "--split", "test"];
-    let status = data().args(args).arg("--out").arg(&out).arg("--preview").output().unwrap();
-    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+    let args = [
+        "synth",
+        "--sequences",
+        "2",
+        "--frames",
+        "5",
+        "--width",
+        "128",
+        "--height",
+        "32",
+        "--split",
+        "test",
+    ];
+    let status = data()
+        .args(args)
+        .arg("--out")
+        .arg(&out)
+        .arg("--preview")
+        .output()
+        .unwrap();
+    assert!(
+        status.status.success(),
+        "{}",
+        String::from_utf8_lossy(&status.stderr)
+    );
     for seq in ["synth-test-0000", "synth-test-0001"] {
         assert!(out.join(seq).join("img1/000005.jpg").is_file());
         assert!(out.join(seq).join("gt/gt.txt").is_file());
         assert!(out.join(format!("{seq}.preview.png")).is_file());
     }
-    let check = data().arg("check").arg("--data").arg(&out).arg("--decode").output().unwrap();
-    assert!(check.status.success(), "{}", String::from_utf8_lossy(&check.stderr));
+    let check = data()
+        .arg("check")
+        .arg("--data")
+        .arg(&out)
+        .arg("--decode")
+        .output()
+        .unwrap();
+    assert!(
+        check.status.success(),
+        "{}",
+        String::from_utf8_lossy(&check.stderr)
+    );
     let report = String::from_utf8_lossy(&check.stdout);
-    assert!(report.contains("synth-test-0001: 5 frames, 128x32") && report.contains("2 sequences"), "{report}");
+    assert!(
+        report.contains("synth-test-0001: 5 frames, 128x32") && report.contains("2 sequences"),
+        "{report}"
+    );
     let sheets = dir.path().join("sheets");
-    let preview = data().arg("preview").arg("--data").arg(&out).arg("--out").arg(&sheets).output().unwrap();
-    assert!(preview.status.success(), "{}", String::from_utf8_lossy(&preview.stderr));
+    let preview = data()
+        .arg("preview")
+        .arg("--data")
+        .arg(&out)
+        .arg("--out")
+        .arg(&sheets)
+        .output()
+        .unwrap();
+    assert!(
+        preview.status.success(),
+        "{}",
+        String::from_utf8_lossy(&preview.stderr)
+    );
     assert!(sheets.join("synth-test-0000.png").is_file());
 }
 
 #[test]
 fn bad_input_exits_non_zero_with_one_line() {
     let dir = tempfile::tempdir().unwrap();
-    let bad = data().args(["synth", "--width", "4", "--out"]).arg(dir.path()).output().unwrap();
+    let bad = data()
+        .args(["synth", "--width", "4", "--out"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
     assert!(!bad.status.success());
     let err = String::from_utf8_lossy(&bad.stderr);
     assert_eq!(err.trim().lines().count(), 1, "{err}");
@@ -41,7 +91,12 @@ fn bad_input_exits_non_zero_with_one_line() {
     let seq = dir.path().join("root/seq");
     std::fs::create_dir_all(seq.join("gt")).unwrap();
     std::fs::write(seq.join("seqinfo.ini"), "[Sequence]\nseqLength=2\n").unwrap();
-    let missing = data().arg("check").arg("--data").arg(dir.path().join("root")).output().unwrap();
+    let missing = data()
+        .arg("check")
+        .arg("--data")
+        .arg(dir.path().join("root"))
+        .output()
+        .unwrap();
     assert!(!missing.status.success());
     let err = String::from_utf8_lossy(&missing.stderr);
     assert_eq!(err.trim().lines().count(), 1, "{err}");

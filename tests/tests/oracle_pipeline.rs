@@ -5,9 +5,9 @@
 
 use std::path::Path;
 
+use omnitrack_data::BBox;
 use omnitrack_data::mot::{ResultRow, write_results};
 use omnitrack_data::synth::{SynthConfig, SynthSequence, SynthSplit};
-use omnitrack_data::BBox;
 use omnitrack_eval::{Format, Options, evaluate_dirs};
 use omnitrack_infer::{DecoderOutput, FrameOutputs, ManagerConfig, Mode, TrackletManager};
 
@@ -15,7 +15,10 @@ const FRAMES: usize = 60;
 const SEQUENCES: u32 = 2;
 
 fn synth_config() -> SynthConfig {
-    SynthConfig { frames: FRAMES, ..SynthConfig::default() }
+    SynthConfig {
+        frames: FRAMES,
+        ..SynthConfig::default()
+    }
 }
 
 fn write_ground_truth(root: &Path) -> Vec<SynthSequence> {
@@ -29,7 +32,12 @@ fn write_ground_truth(root: &Path) -> Vec<SynthSequence> {
 }
 
 fn options() -> Options {
-    Options { format: Format::Mot, preproc: None, seqs: Vec::new(), threads: 1 }
+    Options {
+        format: Format::Mot,
+        preproc: None,
+        seqs: Vec::new(),
+        threads: 1,
+    }
 }
 
 /// A deterministic ±1.5 px jitter, so detections are not exact copies of the ground truth.
@@ -50,7 +58,9 @@ fn track(seqs: &[SynthSequence], out: &Path) {
                 .unwrap()
                 .iter()
                 .filter(|a| a.visibility >= 0.5)
-                .map(|a| DecoderOutput::new(jitter(a.bbox, a.id * 1000 + frame as u64), 0.9, Vec::new()))
+                .map(|a| {
+                    DecoderOutput::new(jitter(a.bbox, a.id * 1000 + frame as u64), 0.9, Vec::new())
+                })
                 .collect();
             // The TBD branch reads the FlexiTrack outputs too; scored 0 they carry no evidence.
             let track_outputs = manager
@@ -58,7 +68,9 @@ fn track(seqs: &[SynthSequence], out: &Path) {
                 .iter()
                 .map(|t| DecoderOutput::new(t.anchor, 0.0, Vec::new()))
                 .collect();
-            let result = manager.step(FrameOutputs::new(track_outputs, candidates)).unwrap();
+            let result = manager
+                .step(FrameOutputs::new(track_outputs, candidates))
+                .unwrap();
             rows.extend(result.tracks.iter().map(|t| ResultRow {
                 frame: frame as u32 + 1,
                 id: t.id as i64,
@@ -78,17 +90,23 @@ fn ground_truth_scores_perfectly_against_itself() {
     for seq in &seqs {
         let rows: Vec<ResultRow> = (0..seq.len())
             .flat_map(|f| {
-                seq.annotations(f).unwrap().into_iter().map(move |a| ResultRow {
-                    frame: f as u32 + 1,
-                    id: a.id as i64,
-                    bbox: a.bbox,
-                    conf: 1.0,
-                })
+                seq.annotations(f)
+                    .unwrap()
+                    .into_iter()
+                    .map(move |a| ResultRow {
+                        frame: f as u32 + 1,
+                        id: a.id as i64,
+                        bbox: a.bbox,
+                        conf: 1.0,
+                    })
             })
             .collect();
         write_results(&pred.join(format!("{}.txt", seq.name())), &rows).unwrap();
     }
-    let summary = evaluate_dirs(&gt, &pred, &options()).unwrap().combined.summary();
+    let summary = evaluate_dirs(&gt, &pred, &options())
+        .unwrap()
+        .combined
+        .summary();
     assert!(summary.clr_tp > 0);
     assert_eq!(summary.hota, 1.0);
     assert_eq!(summary.mota, 1.0);

@@ -33,7 +33,9 @@ struct Window {
 impl Window {
     /// Blocks until clip `k` is within the window or `stop` is set; `false` when stopping.
     fn wait_for(&self, k: u64, stop: &AtomicBool) -> bool {
-        let Ok(mut consumed) = self.consumed.lock() else { return false };
+        let Ok(mut consumed) = self.consumed.lock() else {
+            return false;
+        };
         while k >= *consumed + self.ahead {
             if stop.load(Ordering::Relaxed) {
                 return false;
@@ -70,14 +72,20 @@ impl ClipLoader {
     /// Starts `config.workers` threads producing clips `start, start + 1, …` of `sequences`.
     /// `start` is 0 for a new run, or [`ClipLoader::position`] saved by an earlier one.
     pub fn new(sequences: Arc<Vec<Sequence>>, config: &ClipConfig, start: u64) -> Result<Self> {
-        config.validate().map_err(|m| DataError::invalid("clip pipeline settings", m))?;
+        config
+            .validate()
+            .map_err(|m| DataError::invalid("clip pipeline settings", m))?;
         let lengths: Vec<usize> = sequences.iter().map(Sequence::len).collect();
         let sampler = Arc::new(ClipSampler::new(config, &lengths)?);
         let (sender, receiver) = sync_channel(config.queue);
         let stop = Arc::new(AtomicBool::new(false));
         let counter = Arc::new(AtomicU64::new(start));
         let ahead = (config.queue + config.workers) as u64;
-        let window = Arc::new(Window { consumed: Mutex::new(start), advanced: Condvar::new(), ahead });
+        let window = Arc::new(Window {
+            consumed: Mutex::new(start),
+            advanced: Condvar::new(),
+            ahead,
+        });
         let workers = (0..config.workers)
             .map(|_| {
                 let job = Job {
@@ -130,7 +138,10 @@ impl ClipLoader {
             }
             let received = self.receiver.as_ref().and_then(|r| r.recv().ok());
             let Some((index, result)) = received else {
-                return Err(DataError::invalid("clip pipeline", "the decoding threads stopped"));
+                return Err(DataError::invalid(
+                    "clip pipeline",
+                    "the decoding threads stopped",
+                ));
             };
             self.pending.insert(index, result);
         }
@@ -200,27 +211,57 @@ mod tests {
     use crate::synth::{SynthConfig, SynthSequence};
 
     fn sequences() -> Arc<Vec<Sequence>> {
-        let c = SynthConfig { width: 128, height: 32, frames: 12, ..SynthConfig::default() };
-        Arc::new((0..2).map(|i| SynthSequence::new(&c, i, format!("s{i}")).unwrap().into_sequence().unwrap()).collect())
+        let c = SynthConfig {
+            width: 128,
+            height: 32,
+            frames: 12,
+            ..SynthConfig::default()
+        };
+        Arc::new(
+            (0..2)
+                .map(|i| {
+                    SynthSequence::new(&c, i, format!("s{i}"))
+                        .unwrap()
+                        .into_sequence()
+                        .unwrap()
+                })
+                .collect(),
+        )
     }
 
     fn config(workers: usize) -> ClipConfig {
-        ClipConfig { input_height: 32, input_width: 144, clip_len: 3, workers, queue: 2, ..ClipConfig::small() }
+        ClipConfig {
+            input_height: 32,
+            input_width: 144,
+            clip_len: 3,
+            workers,
+            queue: 2,
+            ..ClipConfig::small()
+        }
     }
 
     #[test]
     fn stream_is_the_same_for_any_worker_count_and_resumes() {
         let seqs = sequences();
-        let one: Vec<Clip> =
-            ClipLoader::new(seqs.clone(), &config(1), 0).unwrap().take(6).map(|c| c.unwrap()).collect();
+        let one: Vec<Clip> = ClipLoader::new(seqs.clone(), &config(1), 0)
+            .unwrap()
+            .take(6)
+            .map(|c| c.unwrap())
+            .collect();
         let mut three = ClipLoader::new(seqs.clone(), &config(3), 0).unwrap();
         let many: Vec<Clip> = (0..6).map(|_| three.next_clip().unwrap()).collect();
         assert_eq!(one, many);
         assert_eq!(three.position(), 6);
         assert_eq!(three.stats().delivered, 6);
-        let resumed = ClipLoader::new(seqs, &config(2), 4).unwrap().next_clip().unwrap();
+        let resumed = ClipLoader::new(seqs, &config(2), 4)
+            .unwrap()
+            .next_clip()
+            .unwrap();
         assert_eq!(resumed, one[4]);
-        assert_eq!(one.iter().map(|c| c.index).collect::<Vec<_>>(), (0..6).collect::<Vec<_>>());
+        assert_eq!(
+            one.iter().map(|c| c.index).collect::<Vec<_>>(),
+            (0..6).collect::<Vec<_>>()
+        );
     }
 
     #[test]
@@ -233,10 +274,20 @@ mod tests {
             s.frames[5].image = crate::sequence::ImageSource::Path(bad.clone());
         }
         let seqs = Arc::new(seqs);
-        let strict: Vec<Result<Clip>> = ClipLoader::new(seqs.clone(), &config(2), 0).unwrap().take(30).collect();
-        let err = strict.iter().find_map(|r| r.as_ref().err()).expect("some clip uses frame 5").to_string();
+        let strict: Vec<Result<Clip>> = ClipLoader::new(seqs.clone(), &config(2), 0)
+            .unwrap()
+            .take(30)
+            .collect();
+        let err = strict
+            .iter()
+            .find_map(|r| r.as_ref().err())
+            .expect("some clip uses frame 5")
+            .to_string();
         assert!(err.contains("broken.jpg"), "{err}");
-        let lenient = ClipConfig { skip_bad_frames: true, ..config(2) };
+        let lenient = ClipConfig {
+            skip_bad_frames: true,
+            ..config(2)
+        };
         let mut loader = ClipLoader::new(seqs, &lenient, 0).unwrap();
         for _ in 0..20 {
             loader.next_clip().unwrap();

@@ -24,7 +24,9 @@ mod transform;
 pub use loader::{ClipLoader, LoaderStats};
 pub use sampler::{ClipSampler, ClipSpec};
 pub use stream::FrameStream;
-pub use transform::{Augmentation, ClipFrame, IMAGENET_MEAN, IMAGENET_STD, Plan, Target, extended_width};
+pub use transform::{
+    Augmentation, ClipFrame, IMAGENET_MEAN, IMAGENET_STD, Plan, Target, extended_width,
+};
 
 use image::RgbImage;
 
@@ -51,14 +53,26 @@ pub struct AugmentConfig {
 
 impl Default for AugmentConfig {
     fn default() -> Self {
-        Self { roll: true, flip_prob: 0.5, brightness: 0.2, contrast: 0.2, saturation: 0.2 }
+        Self {
+            roll: true,
+            flip_prob: 0.5,
+            brightness: 0.2,
+            contrast: 0.2,
+            saturation: 0.2,
+        }
     }
 }
 
 impl AugmentConfig {
     /// No augmentation (validation, inference, the reference code's setting).
     pub fn none() -> Self {
-        Self { roll: false, flip_prob: 0.0, brightness: 0.0, contrast: 0.0, saturation: 0.0 }
+        Self {
+            roll: false,
+            flip_prob: 0.0,
+            brightness: 0.0,
+            contrast: 0.0,
+            saturation: 0.0,
+        }
     }
 }
 
@@ -116,22 +130,51 @@ impl ClipConfig {
 
     /// The `paper` preset's input: JRDB's 480×3760 extended to 480×4160, not resized.
     pub fn paper() -> Self {
-        Self { clip_len: 5, input_height: 480, input_width: 4160, ..Self::small() }
+        Self {
+            clip_len: 5,
+            input_height: 480,
+            input_width: 4160,
+            ..Self::small()
+        }
     }
 
     /// Checks the settings; the message names the wrong one.
     pub fn validate(&self) -> std::result::Result<(), String> {
         let checks = [
             (self.clip_len >= 1, "clip length must be at least 1"),
-            ((0.0..=1.0).contains(&self.skip_prob), "skip probability must be in [0, 1]"),
-            ((0.0..=1.0).contains(&self.reverse_prob), "reverse probability must be in [0, 1]"),
-            (self.input_height >= 1 && self.input_width >= 1, "input size must be positive"),
-            ((0.0..=1.0).contains(&self.extend_fraction), "extend fraction must be in [0, 1]"),
-            (self.min_piece_width.is_finite(), "minimum piece width must be finite"),
-            ((0.0..=1.0).contains(&self.augment.flip_prob), "flip probability must be in [0, 1]"),
-            (self.workers >= 1 && self.queue >= 1, "workers and queue must be at least 1"),
+            (
+                (0.0..=1.0).contains(&self.skip_prob),
+                "skip probability must be in [0, 1]",
+            ),
+            (
+                (0.0..=1.0).contains(&self.reverse_prob),
+                "reverse probability must be in [0, 1]",
+            ),
+            (
+                self.input_height >= 1 && self.input_width >= 1,
+                "input size must be positive",
+            ),
+            (
+                (0.0..=1.0).contains(&self.extend_fraction),
+                "extend fraction must be in [0, 1]",
+            ),
+            (
+                self.min_piece_width.is_finite(),
+                "minimum piece width must be finite",
+            ),
+            (
+                (0.0..=1.0).contains(&self.augment.flip_prob),
+                "flip probability must be in [0, 1]",
+            ),
+            (
+                self.workers >= 1 && self.queue >= 1,
+                "workers and queue must be at least 1",
+            ),
         ];
-        checks.iter().find(|(ok, _)| !ok).map_or(Ok(()), |(_, m)| Err((*m).to_string()))
+        checks
+            .iter()
+            .find(|(ok, _)| !ok)
+            .map_or(Ok(()), |(_, m)| Err((*m).to_string()))
     }
 }
 
@@ -157,16 +200,19 @@ pub struct Clip {
 /// Builds the clip `spec` from `sequences`: loads, augments, extends, resizes and normalises
 /// each frame. A frame that cannot be loaded is an error naming its file.
 pub fn build_clip(sequences: &[Sequence], spec: &ClipSpec, config: &ClipConfig) -> Result<Clip> {
-    let sequence = sequences
-        .get(spec.sequence)
-        .ok_or_else(|| DataError::invalid("clip", format!("no sequence number {}", spec.sequence)))?;
+    let sequence = sequences.get(spec.sequence).ok_or_else(|| {
+        DataError::invalid("clip", format!("no sequence number {}", spec.sequence))
+    })?;
     let plan = Plan::new(config, sequence.width, sequence.height, spec.augmentation)?;
     let frames = spec
         .frames
         .iter()
         .map(|&i| {
             let frame = sequence.frames.get(i).ok_or_else(|| {
-                DataError::invalid(&sequence.name, format!("frame index {i} outside its {} frames", sequence.len()))
+                DataError::invalid(
+                    &sequence.name,
+                    format!("frame index {i} outside its {} frames", sequence.len()),
+                )
             })?;
             prepare(&plan, sequence, frame, config)
         })
@@ -184,14 +230,33 @@ pub fn build_clip(sequences: &[Sequence], spec: &ClipSpec, config: &ClipConfig) 
 
 /// One frame without augmentation, for validation and inference: the same extension, resize
 /// and normalisation as training (`number` and `timestamp` are left 0 for the caller).
-pub fn prepare_frame(image: &RgbImage, annotations: &[Annotation], config: &ClipConfig) -> Result<ClipFrame> {
-    let plan = Plan::new(config, image.width(), image.height(), Augmentation::IDENTITY)?;
-    Ok(ClipFrame { image: plan.image(image)?, targets: plan.targets(annotations, config), number: 0, timestamp: 0.0 })
+pub fn prepare_frame(
+    image: &RgbImage,
+    annotations: &[Annotation],
+    config: &ClipConfig,
+) -> Result<ClipFrame> {
+    let plan = Plan::new(
+        config,
+        image.width(),
+        image.height(),
+        Augmentation::IDENTITY,
+    )?;
+    Ok(ClipFrame {
+        image: plan.image(image)?,
+        targets: plan.targets(annotations, config),
+        number: 0,
+        timestamp: 0.0,
+    })
 }
 
 /// Loads `frame` of `sequence` and prepares it with `plan`. An image that cannot be loaded, or
 /// whose size is not the sequence's, is an error naming it.
-pub(crate) fn prepare(plan: &Plan, sequence: &Sequence, frame: &Frame, config: &ClipConfig) -> Result<ClipFrame> {
+pub(crate) fn prepare(
+    plan: &Plan,
+    sequence: &Sequence,
+    frame: &Frame,
+    config: &ClipConfig,
+) -> Result<ClipFrame> {
     let image = frame.image.load()?;
     check_size(&image, sequence, frame.number, frame.image.path())?;
     Ok(ClipFrame {
@@ -202,7 +267,12 @@ pub(crate) fn prepare(plan: &Plan, sequence: &Sequence, frame: &Frame, config: &
     })
 }
 
-fn check_size(image: &RgbImage, sequence: &Sequence, number: u32, path: Option<&std::path::Path>) -> Result<()> {
+fn check_size(
+    image: &RgbImage,
+    sequence: &Sequence,
+    number: u32,
+    path: Option<&std::path::Path>,
+) -> Result<()> {
     if image.dimensions() == (sequence.width, sequence.height) {
         return Ok(());
     }
@@ -229,15 +299,31 @@ mod tests {
         ClipConfig::small().validate().unwrap();
         ClipConfig::paper().validate().unwrap();
         assert_eq!(extended_width(&ClipConfig::paper(), 3760), 4160);
-        let bad = ClipConfig { skip_prob: 2.0, ..ClipConfig::small() };
+        let bad = ClipConfig {
+            skip_prob: 2.0,
+            ..ClipConfig::small()
+        };
         assert!(bad.validate().unwrap_err().contains("skip"));
     }
 
     #[test]
     fn builds_a_clip_from_synthetic_frames() {
-        let synth = SynthConfig { width: 256, height: 64, frames: 20, ..SynthConfig::default() };
-        let seq = SynthSequence::new(&synth, 1, "s").unwrap().into_sequence().unwrap();
-        let config = ClipConfig { input_height: 64, input_width: 288, clip_len: 3, ..ClipConfig::small() };
+        let synth = SynthConfig {
+            width: 256,
+            height: 64,
+            frames: 20,
+            ..SynthConfig::default()
+        };
+        let seq = SynthSequence::new(&synth, 1, "s")
+            .unwrap()
+            .into_sequence()
+            .unwrap();
+        let config = ClipConfig {
+            input_height: 64,
+            input_width: 288,
+            clip_len: 3,
+            ..ClipConfig::small()
+        };
         let sampler = ClipSampler::new(&config, &[seq.len()]).unwrap();
         let spec = sampler.clip(0, &config.augment);
         let clip = build_clip(std::slice::from_ref(&seq), &spec, &config).unwrap();
@@ -255,11 +341,24 @@ mod tests {
 
     #[test]
     fn wrong_image_size_names_the_frame() {
-        let synth = SynthConfig { width: 64, height: 16, frames: 2, ..SynthConfig::default() };
-        let mut seq = SynthSequence::new(&synth, 1, "s").unwrap().into_sequence().unwrap();
+        let synth = SynthConfig {
+            width: 64,
+            height: 16,
+            frames: 2,
+            ..SynthConfig::default()
+        };
+        let mut seq = SynthSequence::new(&synth, 1, "s")
+            .unwrap()
+            .into_sequence()
+            .unwrap();
         seq.width = 65;
-        let config = ClipConfig { clip_len: 1, ..ClipConfig::small() };
-        let spec = ClipSampler::new(&config, &[2]).unwrap().clip(0, &config.augment);
+        let config = ClipConfig {
+            clip_len: 1,
+            ..ClipConfig::small()
+        };
+        let spec = ClipSampler::new(&config, &[2])
+            .unwrap()
+            .clip(0, &config.augment);
         let err = build_clip(&[seq], &spec, &config).unwrap_err().to_string();
         assert!(err.contains("64x16") && err.contains("65x16"), "{err}");
     }

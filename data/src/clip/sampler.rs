@@ -40,7 +40,10 @@ impl ClipSampler {
     /// an error.
     pub fn new(config: &ClipConfig, lengths: &[usize]) -> Result<Self> {
         if lengths.is_empty() || lengths.contains(&0) {
-            return Err(DataError::invalid("clip sampler", "no sequences, or a sequence with no frames"));
+            return Err(DataError::invalid(
+                "clip sampler",
+                "no sequences, or a sequence with no frames",
+            ));
         }
         let mut total = 0;
         let cumulative = lengths.iter().map(|&l| {
@@ -62,19 +65,36 @@ impl ClipSampler {
         let total = self.cumulative.last().copied().unwrap_or(0);
         let pick = rng.below(total);
         let sequence = self.cumulative.partition_point(|&c| c <= pick);
-        let len = self.cumulative[sequence] - if sequence == 0 { 0 } else { self.cumulative[sequence - 1] };
+        let len = self.cumulative[sequence]
+            - if sequence == 0 {
+                0
+            } else {
+                self.cumulative[sequence - 1]
+            };
         let frames = self.frames(&mut rng, len);
         let reversed = rng.chance(self.reverse_prob);
-        let frames = if reversed { frames.into_iter().rev().collect() } else { frames };
+        let frames = if reversed {
+            frames.into_iter().rev().collect()
+        } else {
+            frames
+        };
         let augmentation = Augmentation::sample(&mut rng, augment);
-        ClipSpec { index, sequence, frames, reversed, augmentation }
+        ClipSpec {
+            index,
+            sequence,
+            frames,
+            reversed,
+            augmentation,
+        }
     }
 
     /// Up to `clip_len` increasing frame indices in `0..len`: consecutive, but each step skips
     /// one frame with probability `skip_prob` while the span still fits.
     fn frames(&self, rng: &mut Rng, len: usize) -> Vec<usize> {
         let t = self.clip_len.min(len);
-        let steps: Vec<usize> = (1..t).map(|_| if rng.chance(self.skip_prob) { 2 } else { 1 }).collect();
+        let steps: Vec<usize> = (1..t)
+            .map(|_| if rng.chance(self.skip_prob) { 2 } else { 1 })
+            .collect();
         let mut span: usize = steps.iter().sum();
         // Drop skips from the end until the clip fits the sequence.
         let mut steps = steps;
@@ -105,7 +125,10 @@ mod tests {
     use proptest::prelude::*;
 
     fn sampler(clip_len: usize, lengths: &[usize]) -> ClipSampler {
-        let config = ClipConfig { clip_len, ..ClipConfig::small() };
+        let config = ClipConfig {
+            clip_len,
+            ..ClipConfig::small()
+        };
         ClipSampler::new(&config, lengths).unwrap()
     }
 
@@ -116,10 +139,15 @@ mod tests {
         assert_eq!(s.clip(3, &aug), s.clip(3, &aug));
         let clips: Vec<ClipSpec> = (0..400).map(|k| s.clip(k, &aug)).collect();
         assert!(clips.iter().any(|c| c.reversed) && clips.iter().any(|c| !c.reversed));
-        let skipped = clips.iter().any(|c| c.frames.windows(2).any(|w| w[0].abs_diff(w[1]) == 2));
+        let skipped = clips
+            .iter()
+            .any(|c| c.frames.windows(2).any(|w| w[0].abs_diff(w[1]) == 2));
         assert!(skipped);
         let per_seq = |i| clips.iter().filter(|c| c.sequence == i).count();
-        assert!(per_seq(2) > per_seq(0) && per_seq(0) > per_seq(1), "picked in proportion to length");
+        assert!(
+            per_seq(2) > per_seq(0) && per_seq(0) > per_seq(1),
+            "picked in proportion to length"
+        );
         let reversed = clips.iter().filter(|c| c.reversed).count();
         assert!((20..=70).contains(&reversed), "reverse rate {reversed}/400");
     }

@@ -5,8 +5,8 @@ use std::sync::Arc;
 use std::sync::mpsc::{Receiver, sync_channel};
 use std::thread::JoinHandle;
 
-use super::{ClipConfig, prepare};
 use super::transform::{Augmentation, ClipFrame, Plan};
+use super::{ClipConfig, prepare};
 use crate::error::Result;
 use crate::sequence::Sequence;
 
@@ -21,17 +21,28 @@ impl FrameStream {
     /// Starts preparing the frames of `sequence` with `config`'s input size and extension. The
     /// targets carry the ground truth (empty for unlabelled data).
     pub fn new(sequence: Arc<Sequence>, config: &ClipConfig) -> Result<Self> {
-        let plan = Plan::new(config, sequence.width, sequence.height, Augmentation::IDENTITY)?;
+        let plan = Plan::new(
+            config,
+            sequence.width,
+            sequence.height,
+            Augmentation::IDENTITY,
+        )?;
         let (sender, receiver) = sync_channel(config.queue.max(1));
         let config = config.clone();
         let worker = std::thread::spawn(move || {
             for frame in &sequence.frames {
-                if sender.send(prepare(&plan, &sequence, frame, &config)).is_err() {
+                if sender
+                    .send(prepare(&plan, &sequence, frame, &config))
+                    .is_err()
+                {
                     return;
                 }
             }
         });
-        Ok(Self { receiver: Some(receiver), worker: Some(worker) })
+        Ok(Self {
+            receiver: Some(receiver),
+            worker: Some(worker),
+        })
     }
 }
 
@@ -63,32 +74,61 @@ mod tests {
     use crate::synth::{SynthConfig, SynthSequence};
 
     fn sequence() -> Sequence {
-        let c = SynthConfig { width: 128, height: 32, frames: 7, ..SynthConfig::default() };
-        SynthSequence::new(&c, 3, "s").unwrap().into_sequence().unwrap()
+        let c = SynthConfig {
+            width: 128,
+            height: 32,
+            frames: 7,
+            ..SynthConfig::default()
+        };
+        SynthSequence::new(&c, 3, "s")
+            .unwrap()
+            .into_sequence()
+            .unwrap()
     }
 
     fn config() -> ClipConfig {
-        ClipConfig { input_height: 32, input_width: 144, queue: 2, ..ClipConfig::small() }
+        ClipConfig {
+            input_height: 32,
+            input_width: 144,
+            queue: 2,
+            ..ClipConfig::small()
+        }
     }
 
     #[test]
     fn streams_every_frame_in_order_like_prepare_frame() {
         let seq = sequence();
-        let frames: Vec<ClipFrame> =
-            FrameStream::new(Arc::new(seq.clone()), &config()).unwrap().map(|f| f.unwrap()).collect();
-        assert_eq!(frames.iter().map(|f| f.number).collect::<Vec<_>>(), (1..=7).collect::<Vec<_>>());
+        let frames: Vec<ClipFrame> = FrameStream::new(Arc::new(seq.clone()), &config())
+            .unwrap()
+            .map(|f| f.unwrap())
+            .collect();
+        assert_eq!(
+            frames.iter().map(|f| f.number).collect::<Vec<_>>(),
+            (1..=7).collect::<Vec<_>>()
+        );
         let f = &seq.frames[4];
         let direct = prepare_frame(&f.image.load().unwrap(), &f.annotations, &config()).unwrap();
-        assert_eq!((&frames[4].image, &frames[4].targets), (&direct.image, &direct.targets));
+        assert_eq!(
+            (&frames[4].image, &frames[4].targets),
+            (&direct.image, &direct.targets)
+        );
     }
 
     #[test]
     fn a_bad_frame_is_an_error_and_the_stream_goes_on() {
         let mut seq = sequence();
         seq.frames[2].image = ImageSource::Path("/nonexistent/000003.jpg".into());
-        let results: Vec<Result<ClipFrame>> = FrameStream::new(Arc::new(seq), &config()).unwrap().collect();
+        let results: Vec<Result<ClipFrame>> = FrameStream::new(Arc::new(seq), &config())
+            .unwrap()
+            .collect();
         assert_eq!(results.len(), 7);
-        assert!(results[2].as_ref().unwrap_err().to_string().contains("000003.jpg"));
+        assert!(
+            results[2]
+                .as_ref()
+                .unwrap_err()
+                .to_string()
+                .contains("000003.jpg")
+        );
         assert!(results[3].is_ok());
     }
 

@@ -37,7 +37,13 @@ pub struct Augmentation {
 
 impl Augmentation {
     /// No change.
-    pub const IDENTITY: Self = Self { roll: 0.0, flip: false, brightness: 1.0, contrast: 1.0, saturation: 1.0 };
+    pub const IDENTITY: Self = Self {
+        roll: 0.0,
+        flip: false,
+        brightness: 1.0,
+        contrast: 1.0,
+        saturation: 1.0,
+    };
 
     /// Draws an augmentation.
     pub fn sample(rng: &mut Rng, config: &AugmentConfig) -> Self {
@@ -55,7 +61,11 @@ impl Augmentation {
     pub fn apply_to_box(&self, b: BBox, width: u32) -> BBox {
         let w = f64::from(width);
         let x = if self.flip { w - b.x - b.w } else { b.x };
-        BBox { x: x - f64::from(self.roll_columns(width)), ..b }.wrapped(w)
+        BBox {
+            x: x - f64::from(self.roll_columns(width)),
+            ..b
+        }
+        .wrapped(w)
     }
 
     /// The roll in whole columns of a panorama `width` wide.
@@ -113,7 +123,8 @@ impl Taps {
 
     /// The source of each output when every output copies exactly one source sample.
     fn single_sources(&self) -> Option<impl Iterator<Item = usize> + '_> {
-        let single = self.start.windows(2).all(|w| w[1] == w[0] + 1) && self.taps.iter().all(|t| t.1 == 1.0);
+        let single =
+            self.start.windows(2).all(|w| w[1] == w[0] + 1) && self.taps.iter().all(|t| t.1 == 1.0);
         single.then(|| self.taps.iter().map(|t| t.0 as usize))
     }
 
@@ -144,7 +155,9 @@ impl Normaliser {
     fn apply(&self, rgb: [f32; 3]) -> [f32; 3] {
         let rgb = if self.jitter {
             let grey = 0.299 * rgb[0] + 0.587 * rgb[1] + 0.114 * rgb[2];
-            rgb.map(|v| ((grey + self.saturation * (v - grey)) * self.gain + self.offset).clamp(0.0, 255.0))
+            rgb.map(|v| {
+                ((grey + self.saturation * (v - grey)) * self.gain + self.offset).clamp(0.0, 255.0)
+            })
         } else {
             rgb
         };
@@ -166,16 +179,30 @@ pub struct Plan {
 impl Plan {
     /// A plan for `width`×`height` sources under `config` and `augmentation`; an empty source
     /// or output size is an error.
-    pub fn new(config: &ClipConfig, width: u32, height: u32, augmentation: Augmentation) -> Result<Self> {
+    pub fn new(
+        config: &ClipConfig,
+        width: u32,
+        height: u32,
+        augmentation: Augmentation,
+    ) -> Result<Self> {
         let (out_h, out_w) = (config.input_height, config.input_width);
         if width == 0 || height == 0 || out_h == 0 || out_w == 0 {
             let m = format!("cannot resample {width}x{height} images to {out_w}x{out_h}");
             return Err(DataError::invalid("clip pipeline", m));
         }
         let extended_width = extended_width(config, width);
-        let columns = taps(extended_width, out_w, |j| augmentation.source_column(j, width));
+        let columns = taps(extended_width, out_w, |j| {
+            augmentation.source_column(j, width)
+        });
         let rows = taps(height, out_h, |j| j.clamp(0, i64::from(height) - 1) as u32);
-        Ok(Self { source: (width, height), extended_width, out: (out_h, out_w), columns, rows, augmentation })
+        Ok(Self {
+            source: (width, height),
+            extended_width,
+            out: (out_h, out_w),
+            columns,
+            rows,
+            augmentation,
+        })
     }
 
     /// Width of the panorama after the 360° extension.
@@ -188,7 +215,11 @@ impl Plan {
     pub fn image(&self, image: &RgbImage) -> Result<Vec<f32>> {
         let (w, h) = self.source;
         if image.dimensions() != (w, h) {
-            let m = format!("image is {}x{}, the plan is for {w}x{h}", image.width(), image.height());
+            let m = format!(
+                "image is {}x{}, the plan is for {w}x{h}",
+                image.width(),
+                image.height()
+            );
             return Err(DataError::invalid("clip pipeline", m));
         }
         let (out_h, out_w) = self.out;
@@ -199,13 +230,19 @@ impl Plan {
         let norm = self.normaliser();
         let mut emit = |oy: usize, line: &[[f32; 3]]| {
             let at = oy * out_w;
-            let planes = red[at..at + out_w].iter_mut().zip(&mut green[at..at + out_w]).zip(&mut blue[at..at + out_w]);
+            let planes = red[at..at + out_w]
+                .iter_mut()
+                .zip(&mut green[at..at + out_w])
+                .zip(&mut blue[at..at + out_w]);
             for (((r, g), b), px) in planes.zip(line) {
                 [*r, *g, *b] = norm.apply(*px);
             }
         };
-        let source_rows: Vec<&[[u8; 3]]> =
-            image.as_raw().chunks_exact(w as usize * 3).map(|row| row.as_chunks::<3>().0).collect();
+        let source_rows: Vec<&[[u8; 3]]> = image
+            .as_raw()
+            .chunks_exact(w as usize * 3)
+            .map(|row| row.as_chunks::<3>().0)
+            .collect();
         let resample_row = |r: usize, dst: &mut [[f32; 3]]| {
             let pixels = source_rows[r];
             self.columns.apply(dst, |c| pixels[c].map(f32::from));
@@ -227,7 +264,10 @@ impl Plan {
         for oy in 0..out_h {
             line.fill([0.0; 3]);
             for &(r, wt) in self.rows.of(oy) {
-                for (d, s) in line.iter_mut().zip(&rows[r as usize * out_w..(r as usize + 1) * out_w]) {
+                for (d, s) in line
+                    .iter_mut()
+                    .zip(&rows[r as usize * out_w..(r as usize + 1) * out_w])
+                {
                     *d = [d[0] + wt * s[0], d[1] + wt * s[1], d[2] + wt * s[2]];
                 }
             }
@@ -257,7 +297,10 @@ impl Plan {
         let (w, h) = (f64::from(self.source.0), f64::from(self.source.1));
         let we = f64::from(self.extended_width);
         let mut out = Vec::new();
-        for a in annotations.iter().filter(|a| a.visibility >= config.min_visibility) {
+        for a in annotations
+            .iter()
+            .filter(|a| a.visibility >= config.min_visibility)
+        {
             let b = self.augmentation.apply_to_box(a.bbox, self.source.0);
             let (top, bottom) = (b.y.max(0.0), b.bottom().min(h));
             if bottom <= top {
@@ -274,7 +317,12 @@ impl Plan {
                     ((right - left) / we) as f32,
                     ((bottom - top) / h) as f32,
                 ];
-                out.push(Target { id: a.id, cxcywh, visibility: a.visibility, is_clone: shift != 0.0 });
+                out.push(Target {
+                    id: a.id,
+                    cxcywh,
+                    visibility: a.visibility,
+                    is_clone: shift != 0.0,
+                });
             }
         }
         out
@@ -304,7 +352,11 @@ fn taps(src_len: u32, out_len: usize, index: impl Fn(i64) -> u32) -> Taps {
             .filter(|&(_, wt)| wt > 1e-9)
             .collect();
         let sum: f64 = weights.iter().map(|w| w.1).sum();
-        taps.extend(weights.into_iter().map(|(j, wt)| (index(j), (wt / sum) as f32)));
+        taps.extend(
+            weights
+                .into_iter()
+                .map(|(j, wt)| (index(j), (wt / sum) as f32)),
+        );
     }
     start.push(taps.len());
     Taps { start, taps }
@@ -326,7 +378,11 @@ mod tests {
     }
 
     fn ann(x: f64, w: f64) -> Annotation {
-        Annotation { id: 9, bbox: BBox::new(x, 2.0, w, 4.0), visibility: 1.0 }
+        Annotation {
+            id: 9,
+            bbox: BBox::new(x, 2.0, w, 4.0),
+            visibility: 1.0,
+        }
     }
 
     #[test]
@@ -334,7 +390,10 @@ mod tests {
         let c = config(4, 8, 0.0);
         let mut img = RgbImage::new(8, 4);
         img.put_pixel(3, 1, Rgb([255, 0, 10]));
-        let out = Plan::new(&c, 8, 4, Augmentation::IDENTITY).unwrap().image(&img).unwrap();
+        let out = Plan::new(&c, 8, 4, Augmentation::IDENTITY)
+            .unwrap()
+            .image(&img)
+            .unwrap();
         assert_eq!(out.len(), 3 * 4 * 8);
         let at = |ch: usize, y: usize, x: usize| out[ch * 32 + y * 8 + x];
         assert!((at(0, 1, 3) - (255.0 - IMAGENET_MEAN[0]) / IMAGENET_STD[0]).abs() < 1e-5);
@@ -364,8 +423,16 @@ mod tests {
         let t = plan.targets(&[ann(95.0, 10.0)], &c);
         assert_eq!(t.len(), 2, "{t:?}");
         assert!(t.iter().all(|t| t.id == 9));
-        let px = |t: &Target| (t.cxcywh[0] * 110.0 - t.cxcywh[2] * 55.0, t.cxcywh[2] * 110.0);
-        let (orig, clone) = (t.iter().find(|t| !t.is_clone).unwrap(), t.iter().find(|t| t.is_clone).unwrap());
+        let px = |t: &Target| {
+            (
+                t.cxcywh[0] * 110.0 - t.cxcywh[2] * 55.0,
+                t.cxcywh[2] * 110.0,
+            )
+        };
+        let (orig, clone) = (
+            t.iter().find(|t| !t.is_clone).unwrap(),
+            t.iter().find(|t| t.is_clone).unwrap(),
+        );
         assert!((px(orig).0 - 95.0).abs() < 1e-4 && (px(orig).1 - 10.0).abs() < 1e-4);
         assert!((px(clone).0 - 0.0).abs() < 1e-4 && (px(clone).1 - 5.0).abs() < 1e-4);
         // A box inside the leftmost columns is repeated in the extension.
@@ -385,12 +452,23 @@ mod tests {
         let object = ann(58.0, 10.0);
         let img = RgbImage::from_fn(w, h, |x, y| {
             let inside = !(4..58).contains(&x) && (2..6).contains(&y);
-            if inside { Rgb([255, 0, 0]) } else { Rgb([0, 0, 255]) }
+            if inside {
+                Rgb([255, 0, 0])
+            } else {
+                Rgb([0, 0, 255])
+            }
         });
         for aug in [
             Augmentation::IDENTITY,
-            Augmentation { roll: 20.0 / 64.0, ..Augmentation::IDENTITY },
-            Augmentation { roll: 5.0 / 64.0, flip: true, ..Augmentation::IDENTITY },
+            Augmentation {
+                roll: 20.0 / 64.0,
+                ..Augmentation::IDENTITY
+            },
+            Augmentation {
+                roll: 5.0 / 64.0,
+                flip: true,
+                ..Augmentation::IDENTITY
+            },
         ] {
             let c = config(16, 36, 0.125);
             let plan = Plan::new(&c, w, h, aug).unwrap();
@@ -410,7 +488,10 @@ mod tests {
                         let (fx, fy) = (x as f32 + 0.5, y as f32 + 0.5);
                         (fx - cx).abs() <= 0.5 * tw + 1.0 && (fy - cy).abs() <= 0.5 * th + 0.5
                     });
-                    assert!(r < 40.0 || inside, "{aug:?}: red at ({x},{y}) outside {targets:?}");
+                    assert!(
+                        r < 40.0 || inside,
+                        "{aug:?}: red at ({x},{y}) outside {targets:?}"
+                    );
                 }
             }
         }
@@ -424,11 +505,20 @@ mod tests {
             let out = Plan::new(&c, 1, 1, aug).unwrap().image(&grey).unwrap();
             out[0] * IMAGENET_STD[0] + IMAGENET_MEAN[0]
         };
-        let brighter = value(Augmentation { brightness: 1.2, ..Augmentation::IDENTITY });
+        let brighter = value(Augmentation {
+            brightness: 1.2,
+            ..Augmentation::IDENTITY
+        });
         assert!((brighter - 120.0).abs() < 1e-3, "{brighter}");
-        let flatter = value(Augmentation { contrast: 0.5, ..Augmentation::IDENTITY });
+        let flatter = value(Augmentation {
+            contrast: 0.5,
+            ..Augmentation::IDENTITY
+        });
         assert!((flatter - 114.0).abs() < 1e-3, "{flatter}");
-        let grey_stays = value(Augmentation { saturation: 0.0, ..Augmentation::IDENTITY });
+        let grey_stays = value(Augmentation {
+            saturation: 0.0,
+            ..Augmentation::IDENTITY
+        });
         assert!((grey_stays - 100.0).abs() < 1e-3, "{grey_stays}");
     }
 
@@ -437,14 +527,28 @@ mod tests {
         let c = config(4, 8, 0.0);
         assert!(Plan::new(&c, 0, 4, Augmentation::IDENTITY).is_err());
         let plan = Plan::new(&c, 8, 4, Augmentation::IDENTITY).unwrap();
-        assert!(plan.image(&RgbImage::new(9, 4)).unwrap_err().to_string().contains("9x4"));
+        assert!(
+            plan.image(&RgbImage::new(9, 4))
+                .unwrap_err()
+                .to_string()
+                .contains("9x4")
+        );
     }
 
     #[test]
     fn vertical_downscaling_averages() {
         let c = config(2, 3, 0.0);
-        let img = RgbImage::from_fn(3, 4, |_, y| if y % 2 == 0 { Rgb([200, 200, 200]) } else { Rgb([0, 0, 0]) });
-        let out = Plan::new(&c, 3, 4, Augmentation::IDENTITY).unwrap().image(&img).unwrap();
+        let img = RgbImage::from_fn(3, 4, |_, y| {
+            if y % 2 == 0 {
+                Rgb([200, 200, 200])
+            } else {
+                Rgb([0, 0, 0])
+            }
+        });
+        let out = Plan::new(&c, 3, 4, Augmentation::IDENTITY)
+            .unwrap()
+            .image(&img)
+            .unwrap();
         for v in &out[..6] {
             let v = v * IMAGENET_STD[0] + IMAGENET_MEAN[0];
             assert!((v - 100.0).abs() < 30.0, "{v}");
@@ -454,23 +558,42 @@ mod tests {
     #[test]
     fn downscaling_averages() {
         let c = config(1, 2, 0.0);
-        let img = RgbImage::from_fn(8, 1, |x, _| if x % 2 == 0 { Rgb([200, 200, 200]) } else { Rgb([0, 0, 0]) });
-        let out = Plan::new(&c, 8, 1, Augmentation::IDENTITY).unwrap().image(&img).unwrap();
+        let img = RgbImage::from_fn(8, 1, |x, _| {
+            if x % 2 == 0 {
+                Rgb([200, 200, 200])
+            } else {
+                Rgb([0, 0, 0])
+            }
+        });
+        let out = Plan::new(&c, 8, 1, Augmentation::IDENTITY)
+            .unwrap()
+            .image(&img)
+            .unwrap();
         let v = out[0] * IMAGENET_STD[0] + IMAGENET_MEAN[0];
         assert!((v - 100.0).abs() < 15.0, "{v}");
     }
 
     #[test]
     fn low_visibility_boxes_are_filtered() {
-        let c = ClipConfig { min_visibility: 0.5, ..config(10, 100, 0.0) };
+        let c = ClipConfig {
+            min_visibility: 0.5,
+            ..config(10, 100, 0.0)
+        };
         let plan = Plan::new(&c, 100, 10, Augmentation::IDENTITY).unwrap();
-        let hidden = Annotation { visibility: 0.2, ..ann(40.0, 4.0) };
+        let hidden = Annotation {
+            visibility: 0.2,
+            ..ann(40.0, 4.0)
+        };
         assert!(plan.targets(&[hidden], &c).is_empty());
     }
 
     #[test]
     fn box_augmentation_round_trips() {
-        let a = Augmentation { roll: 0.3, flip: true, ..Augmentation::IDENTITY };
+        let a = Augmentation {
+            roll: 0.3,
+            flip: true,
+            ..Augmentation::IDENTITY
+        };
         assert_eq!(a.roll_columns(100), 30);
         let b = a.apply_to_box(BBox::new(10.0, 0.0, 5.0, 1.0), 100);
         // Mirror: 100 − 10 − 5 = 85, then roll 30 → 55.

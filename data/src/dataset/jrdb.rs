@@ -32,7 +32,9 @@ pub fn image_dir(root: &Path, name: &str) -> PathBuf {
 
 /// The label file of sequence `name` under the JRDB split folder `root`.
 pub fn label_path(root: &Path, name: &str) -> PathBuf {
-    root.join("labels").join("labels_2d_stitched").join(format!("{name}.json"))
+    root.join("labels")
+        .join("labels_2d_stitched")
+        .join(format!("{name}.json"))
 }
 
 /// The visible fraction standing for a JRDB occlusion level (no attribute: fully visible).
@@ -50,25 +52,48 @@ pub fn read_jrdb_sequence(root: &Path, name: &str, options: &ReadOptions) -> Res
     let dir = image_dir(root, name);
     let images = numbered_images(&dir)?;
     let label_file = label_path(root, name);
-    let labels =
-        if label_file.exists() || options.require_labels { read_stitched_labels(&label_file)? } else { Vec::new() };
+    let labels = if label_file.exists() || options.require_labels {
+        read_stitched_labels(&label_file)?
+    } else {
+        Vec::new()
+    };
     let (width, height) = image::image_dimensions(&images[0].1)
         .map_err(|e| DataError::invalid(&images[0].1, format!("cannot read image size: {e}")))?;
     let mut warnings = Warnings::default();
     let mut guard = Guard::new(options, &mut warnings);
-    let mut by_frame: BTreeMap<u32, StitchedFrame> = labels.into_iter().map(|f| (f.frame, f)).collect();
+    let mut by_frame: BTreeMap<u32, StitchedFrame> =
+        labels.into_iter().map(|f| (f.frame, f)).collect();
     let mut frames = Vec::with_capacity(images.len());
     for (number, path) in images {
-        let labelled = by_frame.remove(&number).map(|f| f.labels).unwrap_or_default();
-        let annotations = frame_annotations(&labelled, number, width, &label_file, options, &mut guard)?;
+        let labelled = by_frame
+            .remove(&number)
+            .map(|f| f.labels)
+            .unwrap_or_default();
+        let annotations =
+            frame_annotations(&labelled, number, width, &label_file, options, &mut guard)?;
         let timestamp = f64::from(number) / JRDB_FRAME_RATE;
-        frames.push(Frame { number, timestamp, image: ImageSource::Path(path), annotations });
+        frames.push(Frame {
+            number,
+            timestamp,
+            image: ImageSource::Path(path),
+            annotations,
+        });
     }
     for orphan in by_frame.into_values() {
-        let m = format!("labels for `{}` but no such image in {}", orphan.image, dir.display());
+        let m = format!(
+            "labels for `{}` but no such image in {}",
+            orphan.image,
+            dir.display()
+        );
         guard.bad(DataError::invalid(&label_file, m))?;
     }
-    let sequence = Sequence { name: name.to_string(), width, height, frame_rate: JRDB_FRAME_RATE, frames };
+    let sequence = Sequence {
+        name: name.to_string(),
+        width,
+        height,
+        frame_rate: JRDB_FRAME_RATE,
+        frames,
+    };
     sequence.validate(&dir)?;
     Ok(Loaded { sequence, warnings })
 }
@@ -79,14 +104,22 @@ fn numbered_images(dir: &Path) -> Result<Vec<(u32, PathBuf)>> {
     let mut images = Vec::new();
     for entry in entries {
         let path = entry.map_err(|e| DataError::io(dir, e))?.path();
-        let is_image = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("jpg") || e.eq_ignore_ascii_case("png"));
-        let number = path.file_stem().and_then(|s| s.to_str()).and_then(|s| s.parse::<u32>().ok());
+        let is_image = path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("jpg") || e.eq_ignore_ascii_case("png"));
+        let number = path
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .and_then(|s| s.parse::<u32>().ok());
         if let (true, Some(n)) = (is_image, number) {
             images.push((n, path));
         }
     }
     if images.is_empty() {
-        return Err(DataError::invalid(dir, "no numbered .jpg/.png images: the sequence has no frames"));
+        return Err(DataError::invalid(
+            dir,
+            "no numbered .jpg/.png images: the sequence has no frames",
+        ));
     }
     images.sort();
     Ok(images)
@@ -104,12 +137,20 @@ fn frame_annotations(
     let mut out = Vec::with_capacity(labels.len());
     let mut seen = HashSet::new();
     for label in labels {
-        let visible = matches!(label.occlusion, None | Some(Occlusion::FullyVisible | Occlusion::MostlyVisible));
+        let visible = matches!(
+            label.occlusion,
+            None | Some(Occlusion::FullyVisible | Occlusion::MostlyVisible)
+        );
         if options.visible_only && !visible {
             continue;
         }
         let b = label.bbox;
-        let bad = |m: String| DataError::invalid(file, format!("frame {number:06}, {}:{}: {m}", label.class, label.id));
+        let bad = |m: String| {
+            DataError::invalid(
+                file,
+                format!("frame {number:06}, {}:{}: {m}", label.class, label.id),
+            )
+        };
         if !(b.w > 0.0 && b.h > 0.0) {
             guard.bad(bad(format!("box has non-positive size {}×{}", b.w, b.h)))?;
             continue;
@@ -122,7 +163,11 @@ fn frame_annotations(
             guard.bad(bad("id appears twice in the frame".into()))?;
             continue;
         }
-        out.push(Annotation { id, bbox: b.wrapped(f64::from(width)), visibility: visibility_of(label.occlusion) });
+        out.push(Annotation {
+            id,
+            bbox: b.wrapped(f64::from(width)),
+            visibility: visibility_of(label.occlusion),
+        });
     }
     Ok(out)
 }
@@ -168,7 +213,13 @@ pub(crate) mod tests {
     use proptest::prelude::*;
 
     pub(crate) fn label(id: i64, bbox: BBox, occlusion: Option<Occlusion>) -> StitchedLabel {
-        StitchedLabel { class: "pedestrian".into(), id, bbox, occlusion, no_eval: false }
+        StitchedLabel {
+            class: "pedestrian".into(),
+            id,
+            bbox,
+            occlusion,
+            no_eval: false,
+        }
     }
 
     /// Writes sequence `name` with `frames` images of 40×8 under `root` and `labels`.
@@ -176,13 +227,19 @@ pub(crate) mod tests {
         let dir = image_dir(root, name);
         std::fs::create_dir_all(&dir).unwrap();
         for f in 0..frames {
-            RgbImage::from_pixel(40, 8, image::Rgb([0, f as u8, 0])).save(dir.join(format!("{f:06}.jpg"))).unwrap();
+            RgbImage::from_pixel(40, 8, image::Rgb([0, f as u8, 0]))
+                .save(dir.join(format!("{f:06}.jpg")))
+                .unwrap();
         }
         write_stitched_labels(&label_path(root, name), labels).unwrap();
     }
 
     fn frame(n: u32, labels: Vec<StitchedLabel>) -> StitchedFrame {
-        StitchedFrame { frame: n, image: format!("{n:06}.jpg"), labels }
+        StitchedFrame {
+            frame: n,
+            image: format!("{n:06}.jpg"),
+            labels,
+        }
     }
 
     #[test]
@@ -192,51 +249,110 @@ pub(crate) mod tests {
             frame(
                 0,
                 vec![
-                    label(3, BBox::new(35.0, 1.0, 10.0, 5.0), Some(Occlusion::FullyVisible)),
-                    label(4, BBox::new(-3.0, 1.0, 6.0, 5.0), Some(Occlusion::MostlyVisible)),
-                    label(5, BBox::new(10.0, 1.0, 4.0, 5.0), Some(Occlusion::SeverelyOccluded)),
+                    label(
+                        3,
+                        BBox::new(35.0, 1.0, 10.0, 5.0),
+                        Some(Occlusion::FullyVisible),
+                    ),
+                    label(
+                        4,
+                        BBox::new(-3.0, 1.0, 6.0, 5.0),
+                        Some(Occlusion::MostlyVisible),
+                    ),
+                    label(
+                        5,
+                        BBox::new(10.0, 1.0, 4.0, 5.0),
+                        Some(Occlusion::SeverelyOccluded),
+                    ),
                 ],
             ),
             frame(2, vec![label(3, BBox::new(1.0, 1.0, 4.0, 5.0), None)]),
         ];
         fixture(root.path(), "seq-a", 3, &labels);
-        let s = read_jrdb_sequence(root.path(), "seq-a", &ReadOptions::default()).unwrap().sequence;
+        let s = read_jrdb_sequence(root.path(), "seq-a", &ReadOptions::default())
+            .unwrap()
+            .sequence;
         assert_eq!((s.width, s.height, s.len()), (40, 8, 3));
         assert_eq!(s.frames[0].number, 0);
         let f0 = &s.frames[0].annotations;
         assert_eq!(f0.len(), 2, "severely occluded box filtered");
-        assert_eq!(f0[0].bbox, BBox::new(35.0, 1.0, 10.0, 5.0), "runs past the right edge, one box");
-        assert_eq!(f0[1].bbox, BBox::new(37.0, 1.0, 6.0, 5.0), "negative left edge wrapped");
+        assert_eq!(
+            f0[0].bbox,
+            BBox::new(35.0, 1.0, 10.0, 5.0),
+            "runs past the right edge, one box"
+        );
+        assert_eq!(
+            f0[1].bbox,
+            BBox::new(37.0, 1.0, 6.0, 5.0),
+            "negative left edge wrapped"
+        );
         assert_eq!(f0[1].visibility, 0.75);
         assert!(s.frames[1].annotations.is_empty());
         assert_eq!(s.frames[2].annotations[0].id, 3);
         assert!((s.frames[2].timestamp - 2.0 / 15.0).abs() < 1e-12);
-        let all = ReadOptions { visible_only: false, ..ReadOptions::default() };
-        let s = read_jrdb_sequence(root.path(), "seq-a", &all).unwrap().sequence;
+        let all = ReadOptions {
+            visible_only: false,
+            ..ReadOptions::default()
+        };
+        let s = read_jrdb_sequence(root.path(), "seq-a", &all)
+            .unwrap()
+            .sequence;
         assert_eq!(s.frames[0].annotations.len(), 3);
     }
 
     #[test]
     fn bad_labels_fail_or_are_counted() {
         let cases = [
-            (vec![frame(0, vec![label(1, BBox::new(0.0, 0.0, 0.0, 5.0), None)])], "non-positive"),
-            (vec![frame(0, vec![label(-2, BBox::new(0.0, 0.0, 3.0, 5.0), None)])], "negative id"),
             (
                 vec![frame(
                     0,
-                    vec![label(1, BBox::new(0.0, 0.0, 3.0, 5.0), None), label(1, BBox::new(9.0, 0.0, 3.0, 5.0), None)],
+                    vec![label(1, BBox::new(0.0, 0.0, 0.0, 5.0), None)],
+                )],
+                "non-positive",
+            ),
+            (
+                vec![frame(
+                    0,
+                    vec![label(-2, BBox::new(0.0, 0.0, 3.0, 5.0), None)],
+                )],
+                "negative id",
+            ),
+            (
+                vec![frame(
+                    0,
+                    vec![
+                        label(1, BBox::new(0.0, 0.0, 3.0, 5.0), None),
+                        label(1, BBox::new(9.0, 0.0, 3.0, 5.0), None),
+                    ],
                 )],
                 "twice",
             ),
-            (vec![frame(7, vec![label(1, BBox::new(0.0, 0.0, 3.0, 5.0), None)])], "no such image"),
+            (
+                vec![frame(
+                    7,
+                    vec![label(1, BBox::new(0.0, 0.0, 3.0, 5.0), None)],
+                )],
+                "no such image",
+            ),
         ];
         for (labels, what) in cases {
             let root = tempfile::tempdir().unwrap();
             fixture(root.path(), "s", 2, &labels);
-            let err = read_jrdb_sequence(root.path(), "s", &ReadOptions::default()).unwrap_err().to_string();
+            let err = read_jrdb_sequence(root.path(), "s", &ReadOptions::default())
+                .unwrap_err()
+                .to_string();
             assert!(err.contains("s.json") && err.contains(what), "{err}");
-            let lenient = ReadOptions { skip_bad_frames: true, ..ReadOptions::default() };
-            assert_eq!(read_jrdb_sequence(root.path(), "s", &lenient).unwrap().warnings.skipped, 1);
+            let lenient = ReadOptions {
+                skip_bad_frames: true,
+                ..ReadOptions::default()
+            };
+            assert_eq!(
+                read_jrdb_sequence(root.path(), "s", &lenient)
+                    .unwrap()
+                    .warnings
+                    .skipped,
+                1
+            );
         }
     }
 
@@ -244,17 +360,37 @@ pub(crate) mod tests {
     fn malformed_json_and_missing_files_name_the_file() {
         let root = tempfile::tempdir().unwrap();
         fixture(root.path(), "s", 1, &[]);
-        std::fs::write(label_path(root.path(), "s"), "{\"labels\": {\n \"000000.jpg\": [ {\"box\": 3 ]").unwrap();
-        let err = read_jrdb_sequence(root.path(), "s", &ReadOptions::default()).unwrap_err().to_string();
+        std::fs::write(
+            label_path(root.path(), "s"),
+            "{\"labels\": {\n \"000000.jpg\": [ {\"box\": 3 ]",
+        )
+        .unwrap();
+        let err = read_jrdb_sequence(root.path(), "s", &ReadOptions::default())
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("s.json:2"), "{err}");
         std::fs::remove_file(label_path(root.path(), "s")).unwrap();
         assert!(
-            read_jrdb_sequence(root.path(), "s", &ReadOptions::default()).unwrap_err().to_string().contains("s.json")
+            read_jrdb_sequence(root.path(), "s", &ReadOptions::default())
+                .unwrap_err()
+                .to_string()
+                .contains("s.json")
         );
-        let unlabelled = ReadOptions { require_labels: false, ..ReadOptions::default() };
-        assert_eq!(read_jrdb_sequence(root.path(), "s", &unlabelled).unwrap().sequence.len(), 1);
+        let unlabelled = ReadOptions {
+            require_labels: false,
+            ..ReadOptions::default()
+        };
+        assert_eq!(
+            read_jrdb_sequence(root.path(), "s", &unlabelled)
+                .unwrap()
+                .sequence
+                .len(),
+            1
+        );
         std::fs::remove_file(image_dir(root.path(), "s").join("000000.jpg")).unwrap();
-        let err = read_jrdb_sequence(root.path(), "s", &unlabelled).unwrap_err().to_string();
+        let err = read_jrdb_sequence(root.path(), "s", &unlabelled)
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("no frames"), "{err}");
     }
 
@@ -263,12 +399,23 @@ pub(crate) mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("x.json");
         let frames = vec![
-            frame(0, vec![label(1, BBox::new(3700.5, 10.25, 120.0, 300.0), Some(Occlusion::FullyOccluded))]),
+            frame(
+                0,
+                vec![label(
+                    1,
+                    BBox::new(3700.5, 10.25, 120.0, 300.0),
+                    Some(Occlusion::FullyOccluded),
+                )],
+            ),
             frame(
                 12,
                 vec![
                     label(2, BBox::new(1.0, 2.0, 3.0, 4.0), None),
-                    label(7, BBox::new(5.0, 6.0, 7.0, 8.0), Some(Occlusion::MostlyVisible)),
+                    label(
+                        7,
+                        BBox::new(5.0, 6.0, 7.0, 8.0),
+                        Some(Occlusion::MostlyVisible),
+                    ),
                 ],
             ),
         ];

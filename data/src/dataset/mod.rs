@@ -36,7 +36,9 @@ impl FromStr for Format {
         match s.to_ascii_lowercase().as_str() {
             "mot" => Ok(Self::Mot),
             "jrdb" => Ok(Self::Jrdb),
-            _ => Err(format!("unknown data-set format `{s}` (expected mot or jrdb)")),
+            _ => Err(format!(
+                "unknown data-set format `{s}` (expected mot or jrdb)"
+            )),
         }
     }
 }
@@ -70,7 +72,13 @@ pub struct ReadOptions {
 
 impl Default for ReadOptions {
     fn default() -> Self {
-        Self { skip_bad_frames: false, require_labels: true, keep_ignored: false, classes: None, visible_only: true }
+        Self {
+            skip_bad_frames: false,
+            require_labels: true,
+            keep_ignored: false,
+            classes: None,
+            visible_only: true,
+        }
     }
 }
 
@@ -132,7 +140,10 @@ pub(crate) struct Guard<'a> {
 
 impl<'a> Guard<'a> {
     pub(crate) fn new(options: &ReadOptions, warnings: &'a mut Warnings) -> Self {
-        Self { skip: options.skip_bad_frames, warnings }
+        Self {
+            skip: options.skip_bad_frames,
+            warnings,
+        }
     }
 
     /// `Err(err)` when not skipping; otherwise counts `err` and returns `Ok`.
@@ -161,15 +172,25 @@ mod tests {
     fn guard_fails_or_counts() {
         let mut w = Warnings::default();
         let strict = ReadOptions::default();
-        assert!(Guard::new(&strict, &mut w).bad(DataError::invalid("f", "bad")).is_err());
+        assert!(
+            Guard::new(&strict, &mut w)
+                .bad(DataError::invalid("f", "bad"))
+                .is_err()
+        );
         assert!(w.is_empty());
-        let lenient = ReadOptions { skip_bad_frames: true, ..strict };
+        let lenient = ReadOptions {
+            skip_bad_frames: true,
+            ..strict
+        };
         let mut g = Guard::new(&lenient, &mut w);
         for _ in 0..20 {
             g.bad(DataError::parse("gt.txt", 3, "oops")).unwrap();
         }
         assert_eq!(w.skipped, 20);
         assert_eq!(w.messages.len(), KEPT_MESSAGES);
-        assert!(w.to_string().contains("left out 20") && w.to_string().contains("gt.txt:3"), "{w}");
+        assert!(
+            w.to_string().contains("left out 20") && w.to_string().contains("gt.txt:3"),
+            "{w}"
+        );
     }
 }

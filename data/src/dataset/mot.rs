@@ -23,7 +23,10 @@ pub fn read_mot_sequence(dir: &Path, options: &ReadOptions) -> Result<Loaded> {
     let info = read_seqinfo(&info_path)?;
     let length = info.require_seq_length(&info_path)?;
     if length == 0 {
-        return Err(DataError::invalid(&info_path, "seqLength is 0: the sequence has no frames"));
+        return Err(DataError::invalid(
+            &info_path,
+            "seqLength is 0: the sequence has no frames",
+        ));
     }
     let name = info.name.clone().unwrap_or_else(|| folder_name(dir));
     let image_dir = dir.join(info.image_dir());
@@ -36,13 +39,19 @@ pub fn read_mot_sequence(dir: &Path, options: &ReadOptions) -> Result<Loaded> {
         (Some(w), Some(h)) if w > 0 && h > 0 => (w, h),
         _ => first_image_size(&images, &info_path)?,
     };
-    let frame_rate = info.frame_rate.filter(|r| *r > 0.0).unwrap_or(DEFAULT_FRAME_RATE);
+    let frame_rate = info
+        .frame_rate
+        .filter(|r| *r > 0.0)
+        .unwrap_or(DEFAULT_FRAME_RATE);
     let mut frames = Vec::with_capacity(length as usize);
     for (k, image) in images.into_iter().enumerate() {
         let number = k as u32 + 1;
         let Some(path) = image else {
             let expected = image_dir.join(format!("{number:06}{}", info.image_ext()));
-            guard.bad(DataError::invalid(&expected, format!("missing image of frame {number}")))?;
+            guard.bad(DataError::invalid(
+                &expected,
+                format!("missing image of frame {number}"),
+            ))?;
             continue;
         };
         frames.push(Frame {
@@ -52,14 +61,23 @@ pub fn read_mot_sequence(dir: &Path, options: &ReadOptions) -> Result<Loaded> {
             annotations: std::mem::take(&mut annotations[k]),
         });
     }
-    let sequence = Sequence { name, width, height, frame_rate, frames };
+    let sequence = Sequence {
+        name,
+        width,
+        height,
+        frame_rate,
+        frames,
+    };
     sequence.validate(dir)?;
     Ok(Loaded { sequence, warnings })
 }
 
 /// The last component of `dir`, as the sequence name when `seqinfo.ini` has none.
 pub(crate) fn folder_name(dir: &Path) -> String {
-    dir.file_name().map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().into_owned())
+    dir.file_name().map_or_else(
+        || dir.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    )
 }
 
 /// The image of each frame `1..=length` (`None` where missing).
@@ -69,22 +87,35 @@ fn frame_images(dir: &Path, ext: &str, length: u32) -> Result<Vec<Option<PathBuf
     let mut files = Vec::new();
     for entry in entries {
         let path = entry.map_err(|e| DataError::io(dir, e))?.path();
-        let matches = path.extension().is_some_and(|e| e.to_string_lossy().to_ascii_lowercase() == ext);
+        let matches = path
+            .extension()
+            .is_some_and(|e| e.to_string_lossy().to_ascii_lowercase() == ext);
         if matches && path.is_file() {
             files.push(path);
         }
     }
     if files.is_empty() {
-        return Err(DataError::invalid(dir, format!("no .{ext} images: the sequence has no frames")));
+        return Err(DataError::invalid(
+            dir,
+            format!("no .{ext} images: the sequence has no frames"),
+        ));
     }
-    let numbers: Option<Vec<u64>> =
-        files.iter().map(|p| p.file_stem().and_then(|s| s.to_str()).and_then(|s| s.parse().ok())).collect();
+    let numbers: Option<Vec<u64>> = files
+        .iter()
+        .map(|p| {
+            p.file_stem()
+                .and_then(|s| s.to_str())
+                .and_then(|s| s.parse().ok())
+        })
+        .collect();
     let mut slots = vec![None; length as usize];
     match numbers {
         Some(numbers) => {
             let base = u64::from(numbers.iter().min() == Some(&0));
             for (path, n) in files.into_iter().zip(numbers) {
-                let slot = usize::try_from(n + base).ok().and_then(|f| f.checked_sub(1));
+                let slot = usize::try_from(n + base)
+                    .ok()
+                    .and_then(|f| f.checked_sub(1));
                 if let Some(s) = slot.and_then(|s| slots.get_mut(s)) {
                     *s = Some(path);
                 }
@@ -104,9 +135,13 @@ fn frame_images(dir: &Path, ext: &str, length: u32) -> Result<Vec<Option<PathBuf
 
 fn first_image_size(images: &[Option<PathBuf>], info_path: &Path) -> Result<(u32, u32)> {
     let Some(path) = images.iter().flatten().next() else {
-        return Err(DataError::invalid(info_path, "no image to take the size from"));
+        return Err(DataError::invalid(
+            info_path,
+            "no image to take the size from",
+        ));
     };
-    image::image_dimensions(path).map_err(|e| DataError::invalid(path, format!("cannot read image size: {e}")))
+    image::image_dimensions(path)
+        .map_err(|e| DataError::invalid(path, format!("cannot read image size: {e}")))
 }
 
 /// Ground truth per frame (index = frame − 1). A missing `gt.txt` gives empty frames unless
@@ -120,7 +155,9 @@ fn read_annotations(
     let mut per_frame = vec![Vec::new(); length as usize];
     let text = match std::fs::read_to_string(path) {
         Ok(text) => text,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound && !options.require_labels => return Ok(per_frame),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound && !options.require_labels => {
+            return Ok(per_frame);
+        }
         Err(e) => return Err(DataError::io(path, e)),
     };
     let mut seen = HashSet::new();
@@ -130,7 +167,11 @@ fn read_annotations(
         }
         match gt_line(line, path, i + 1, length) {
             Ok(Some((row, _))) if !options.keep_ignored && row.flag == 0 => {}
-            Ok(Some((row, _))) if options.classes.as_ref().is_some_and(|c| !c.contains(&row.class)) => {}
+            Ok(Some((row, _)))
+                if options
+                    .classes
+                    .as_ref()
+                    .is_some_and(|c| !c.contains(&row.class)) => {}
             Ok(Some((row, ann))) => {
                 if seen.insert((row.frame, ann.id)) {
                     per_frame[row.frame as usize - 1].push(ann);
@@ -147,22 +188,48 @@ fn read_annotations(
 }
 
 /// One ground-truth line: the row and its annotation, checked against the sequence length.
-fn gt_line(line: &str, path: &Path, number: usize, length: u32) -> Result<Option<(GtRow, Annotation)>> {
+fn gt_line(
+    line: &str,
+    path: &Path,
+    number: usize,
+    length: u32,
+) -> Result<Option<(GtRow, Annotation)>> {
     let rows = parse_gt(line, path).map_err(|e| match e {
         DataError::Parse { message, .. } => DataError::parse(path, number, message),
         other => other,
     })?;
-    let Some(row) = rows.into_iter().next() else { return Ok(None) };
+    let Some(row) = rows.into_iter().next() else {
+        return Ok(None);
+    };
     let bad = |m: String| Err(DataError::parse(path, number, m));
     if row.frame > length {
-        return bad(format!("frame {} outside the sequence's {length} frames (seqLength)", row.frame));
+        return bad(format!(
+            "frame {} outside the sequence's {length} frames (seqLength)",
+            row.frame
+        ));
     }
     if row.bbox.w <= 0.0 || row.bbox.h <= 0.0 {
-        return bad(format!("box has non-positive size {}×{}", row.bbox.w, row.bbox.h));
+        return bad(format!(
+            "box has non-positive size {}×{}",
+            row.bbox.w, row.bbox.h
+        ));
     }
-    let Ok(id) = u64::try_from(row.id) else { return bad(format!("negative id {}", row.id)) };
-    let visibility = if row.visibility < 0.0 { 1.0 } else { row.visibility.min(1.0) as f32 };
-    Ok(Some((row, Annotation { id, bbox: row.bbox, visibility })))
+    let Ok(id) = u64::try_from(row.id) else {
+        return bad(format!("negative id {}", row.id));
+    };
+    let visibility = if row.visibility < 0.0 {
+        1.0
+    } else {
+        row.visibility.min(1.0) as f32
+    };
+    Ok(Some((
+        row,
+        Annotation {
+            id,
+            bbox: row.bbox,
+            visibility,
+        },
+    )))
 }
 
 #[cfg(test)]
@@ -202,24 +269,61 @@ pub(crate) mod tests {
     #[test]
     fn reads_a_sequence() {
         let dir = tempfile::tempdir().unwrap();
-        fixture(dir.path(), 3, "1,1,30,1,4,5,1,1,0.5\n\n2,1,31,1,4,5,1,1,1\n2,7,3,2,2,2,0,1,1\n3,2,0,0,1,1,1,1,-1\n");
+        fixture(
+            dir.path(),
+            3,
+            "1,1,30,1,4,5,1,1,0.5\n\n2,1,31,1,4,5,1,1,1\n2,7,3,2,2,2,0,1,1\n3,2,0,0,1,1,1,1,-1\n",
+        );
         let s = read(dir.path()).unwrap().sequence;
-        assert_eq!((s.name.as_str(), s.width, s.height, s.len()), ("seq", 32, 8, 3));
+        assert_eq!(
+            (s.name.as_str(), s.width, s.height, s.len()),
+            ("seq", 32, 8, 3)
+        );
         assert_eq!(
             s.frames[0].annotations,
-            vec![Annotation { id: 1, bbox: BBox::new(30.0, 1.0, 4.0, 5.0), visibility: 0.5 }]
+            vec![Annotation {
+                id: 1,
+                bbox: BBox::new(30.0, 1.0, 4.0, 5.0),
+                visibility: 0.5
+            }]
         );
-        assert_eq!(s.frames[1].annotations.len(), 1, "flag-0 row is ignored by default");
+        assert_eq!(
+            s.frames[1].annotations.len(),
+            1,
+            "flag-0 row is ignored by default"
+        );
         assert_eq!(s.frames[2].annotations[0].visibility, 1.0);
         assert!((s.frames[2].timestamp - 0.2).abs() < 1e-12);
-        assert_eq!(s.frames[1].image.load().unwrap().get_pixel(0, 0).0, [2, 0, 0]);
-        let kept =
-            read_mot_sequence(dir.path(), &ReadOptions { keep_ignored: true, ..ReadOptions::default() }).unwrap();
+        assert_eq!(
+            s.frames[1].image.load().unwrap().get_pixel(0, 0).0,
+            [2, 0, 0]
+        );
+        let kept = read_mot_sequence(
+            dir.path(),
+            &ReadOptions {
+                keep_ignored: true,
+                ..ReadOptions::default()
+            },
+        )
+        .unwrap();
         assert_eq!(kept.sequence.frames[1].annotations.len(), 2);
-        std::fs::write(dir.path().join("gt/gt.txt"), "1,1,0,0,4,5,1,1,1\n1,2,0,0,4,5,1,3,1\n2,3,0,0,4,5\n").unwrap();
-        let pedestrians = ReadOptions { classes: Some(vec![1]), ..ReadOptions::default() };
-        let s = read_mot_sequence(dir.path(), &pedestrians).unwrap().sequence;
-        assert_eq!(s.annotation_count(), 1, "class 3 and the class-less row are left out");
+        std::fs::write(
+            dir.path().join("gt/gt.txt"),
+            "1,1,0,0,4,5,1,1,1\n1,2,0,0,4,5,1,3,1\n2,3,0,0,4,5\n",
+        )
+        .unwrap();
+        let pedestrians = ReadOptions {
+            classes: Some(vec![1]),
+            ..ReadOptions::default()
+        };
+        let s = read_mot_sequence(dir.path(), &pedestrians)
+            .unwrap()
+            .sequence;
+        assert_eq!(
+            s.annotation_count(),
+            1,
+            "class 3 and the class-less row are left out"
+        );
     }
 
     #[test]
@@ -236,8 +340,14 @@ pub(crate) mod tests {
             let dir = tempfile::tempdir().unwrap();
             fixture(dir.path(), 3, gt);
             let err = read(dir.path()).unwrap_err().to_string();
-            assert!(err.contains("gt.txt") && err.contains(line) && err.contains(what), "{gt:?}: {err}");
-            let lenient = ReadOptions { skip_bad_frames: true, ..ReadOptions::default() };
+            assert!(
+                err.contains("gt.txt") && err.contains(line) && err.contains(what),
+                "{gt:?}: {err}"
+            );
+            let lenient = ReadOptions {
+                skip_bad_frames: true,
+                ..ReadOptions::default()
+            };
             let loaded = read_mot_sequence(dir.path(), &lenient).unwrap();
             assert_eq!(loaded.warnings.skipped, 1, "{gt:?}");
         }
@@ -249,19 +359,40 @@ pub(crate) mod tests {
         fixture(dir.path(), 3, "1,1,0,0,4,5,1,1,1\n");
         std::fs::remove_file(dir.path().join("img1/000002.png")).unwrap();
         let err = read(dir.path()).unwrap_err().to_string();
-        assert!(err.contains("000002.png") && err.contains("missing image of frame 2"), "{err}");
-        let lenient = ReadOptions { skip_bad_frames: true, ..ReadOptions::default() };
+        assert!(
+            err.contains("000002.png") && err.contains("missing image of frame 2"),
+            "{err}"
+        );
+        let lenient = ReadOptions {
+            skip_bad_frames: true,
+            ..ReadOptions::default()
+        };
         let loaded = read_mot_sequence(dir.path(), &lenient).unwrap();
         assert_eq!((loaded.sequence.len(), loaded.warnings.skipped), (2, 1));
         assert_eq!(loaded.sequence.frames[1].number, 3);
 
         std::fs::remove_file(dir.path().join("gt/gt.txt")).unwrap();
         assert!(read(dir.path()).unwrap_err().to_string().contains("gt.txt"));
-        let unlabelled = ReadOptions { require_labels: false, skip_bad_frames: true, ..ReadOptions::default() };
-        assert_eq!(read_mot_sequence(dir.path(), &unlabelled).unwrap().sequence.annotation_count(), 0);
+        let unlabelled = ReadOptions {
+            require_labels: false,
+            skip_bad_frames: true,
+            ..ReadOptions::default()
+        };
+        assert_eq!(
+            read_mot_sequence(dir.path(), &unlabelled)
+                .unwrap()
+                .sequence
+                .annotation_count(),
+            0
+        );
 
         std::fs::remove_file(dir.path().join("seqinfo.ini")).unwrap();
-        assert!(read(dir.path()).unwrap_err().to_string().contains("seqinfo.ini"));
+        assert!(
+            read(dir.path())
+                .unwrap_err()
+                .to_string()
+                .contains("seqinfo.ini")
+        );
     }
 
     #[test]
@@ -275,7 +406,12 @@ pub(crate) mod tests {
         assert!(err.contains("img1") && err.contains("no frames"), "{err}");
         let info = dir.path().join("seqinfo.ini");
         std::fs::write(&info, "[Sequence]\nseqLength=0\n").unwrap();
-        assert!(read(dir.path()).unwrap_err().to_string().contains("seqLength is 0"));
+        assert!(
+            read(dir.path())
+                .unwrap_err()
+                .to_string()
+                .contains("seqLength is 0")
+        );
     }
 
     #[test]
@@ -283,14 +419,20 @@ pub(crate) mod tests {
         let dir = tempfile::tempdir().unwrap();
         fixture(dir.path(), 2, "2,1,0,0,4,5\n");
         for (from, to) in [("000001", "000000"), ("000002", "000001")] {
-            std::fs::rename(dir.path().join(format!("img1/{from}.png")), dir.path().join(format!("img1/{to}.png")))
-                .unwrap();
+            std::fs::rename(
+                dir.path().join(format!("img1/{from}.png")),
+                dir.path().join(format!("img1/{to}.png")),
+            )
+            .unwrap();
         }
         let s = read(dir.path()).unwrap().sequence;
         assert!(s.frames[1].image.path().unwrap().ends_with("000001.png"));
         for (from, to) in [("000000", "a"), ("000001", "b")] {
-            std::fs::rename(dir.path().join(format!("img1/{from}.png")), dir.path().join(format!("img1/{to}.png")))
-                .unwrap();
+            std::fs::rename(
+                dir.path().join(format!("img1/{from}.png")),
+                dir.path().join(format!("img1/{to}.png")),
+            )
+            .unwrap();
         }
         let s = read(dir.path()).unwrap().sequence;
         assert!(s.frames[1].image.path().unwrap().ends_with("b.png"));
@@ -316,10 +458,16 @@ pub(crate) mod tests {
         let back: Vec<(u32, u64, BBox, f32)> = s
             .frames
             .iter()
-            .flat_map(|f| f.annotations.iter().map(move |a| (f.number, a.id, a.bbox, a.visibility)))
+            .flat_map(|f| {
+                f.annotations
+                    .iter()
+                    .map(move |a| (f.number, a.id, a.bbox, a.visibility))
+            })
             .collect();
-        let want: Vec<(u32, u64, BBox, f32)> =
-            rows.iter().map(|r| (r.frame, r.id as u64, r.bbox, r.visibility as f32)).collect();
+        let want: Vec<(u32, u64, BBox, f32)> = rows
+            .iter()
+            .map(|r| (r.frame, r.id as u64, r.bbox, r.visibility as f32))
+            .collect();
         assert_eq!(back, want);
     }
 

@@ -38,15 +38,18 @@ pub struct Split {
 /// The format of the data-set root: JRDB when it has `labels/labels_2d_stitched` or
 /// `images/image_stitched`, MOTChallenge otherwise.
 pub fn detect_format(root: &Path) -> Format {
-    let jrdb =
-        root.join("labels").join("labels_2d_stitched").is_dir() || root.join("images").join("image_stitched").is_dir();
+    let jrdb = root.join("labels").join("labels_2d_stitched").is_dir()
+        || root.join("images").join("image_stitched").is_dir();
     if jrdb { Format::Jrdb } else { Format::Mot }
 }
 
 /// The sequence names under `root`, sorted. A root without sequences is an error.
 pub fn sequence_names(root: &Path, format: Format, options: &ReadOptions) -> Result<Vec<String>> {
     let mut names = match format {
-        Format::Mot => sub_folders(root)?.into_iter().filter(|n| root.join(n).join("seqinfo.ini").is_file()).collect(),
+        Format::Mot => sub_folders(root)?
+            .into_iter()
+            .filter(|n| root.join(n).join("seqinfo.ini").is_file())
+            .collect(),
         Format::Jrdb => {
             let labels = root.join("labels").join("labels_2d_stitched");
             if options.require_labels || !root.join("images").join("image_stitched").is_dir() {
@@ -68,7 +71,12 @@ pub fn sequence_names(root: &Path, format: Format, options: &ReadOptions) -> Res
 }
 
 /// Reads sequence `name` of `root`.
-pub fn read_sequence(root: &Path, name: &str, format: Format, options: &ReadOptions) -> Result<Loaded> {
+pub fn read_sequence(
+    root: &Path,
+    name: &str,
+    format: Format,
+    options: &ReadOptions,
+) -> Result<Loaded> {
     match format {
         Format::Mot => read_mot_sequence(&root.join(name), options),
         Format::Jrdb => read_jrdb_sequence(root, name, options),
@@ -90,20 +98,32 @@ pub fn read_dataset(
             &all
         }
     };
-    names.iter().map(|n| read_sequence(root, n, format, options)).collect()
+    names
+        .iter()
+        .map(|n| read_sequence(root, n, format, options))
+        .collect()
 }
 
 /// Splits `names` into training and validation: the validation sequences are `val`, all of
 /// which must be among `names` (an unknown name is an error naming `root`).
 pub fn split_by_names(root: &Path, names: &[String], val: &[String]) -> Result<Split> {
     if let Some(missing) = val.iter().find(|v| !names.contains(v)) {
-        return Err(DataError::invalid(root, format!("validation sequence `{missing}` is not in the data set")));
+        return Err(DataError::invalid(
+            root,
+            format!("validation sequence `{missing}` is not in the data set"),
+        ));
     }
     let train: Vec<String> = names.iter().filter(|n| !val.contains(n)).cloned().collect();
     if train.is_empty() {
-        return Err(DataError::invalid(root, "every sequence is in the validation list: nothing to train on"));
+        return Err(DataError::invalid(
+            root,
+            "every sequence is in the validation list: nothing to train on",
+        ));
     }
-    Ok(Split { train, val: val.to_vec() })
+    Ok(Split {
+        train,
+        val: val.to_vec(),
+    })
 }
 
 /// Parses a name list (see the module documentation). `path` is used in error messages.
@@ -111,14 +131,23 @@ pub fn parse_name_list(text: &str, path: &Path) -> Result<Vec<String>> {
     let mut names: Vec<String> = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let name = line.trim();
-        if name.is_empty() || name.starts_with('#') || (i == 0 && name.eq_ignore_ascii_case("name")) {
+        if name.is_empty() || name.starts_with('#') || (i == 0 && name.eq_ignore_ascii_case("name"))
+        {
             continue;
         }
         if name.contains(['/', '\\']) || name == "." || name == ".." {
-            return Err(DataError::parse(path, i + 1, format!("`{name}` is not a sequence name")));
+            return Err(DataError::parse(
+                path,
+                i + 1,
+                format!("`{name}` is not a sequence name"),
+            ));
         }
         if names.iter().any(|n| n == name) {
-            return Err(DataError::parse(path, i + 1, format!("`{name}` is listed twice")));
+            return Err(DataError::parse(
+                path,
+                i + 1,
+                format!("`{name}` is listed twice"),
+            ));
         }
         names.push(name.to_string());
     }
@@ -146,7 +175,9 @@ fn json_stems(dir: &Path) -> Result<Vec<String>> {
     let mut out = Vec::new();
     for entry in std::fs::read_dir(dir).map_err(|e| DataError::io(dir, e))? {
         let path = entry.map_err(|e| DataError::io(dir, e))?.path();
-        if let (Some("json"), Some(stem)) = (path.extension().and_then(|e| e.to_str()), path.file_stem()) {
+        if let (Some("json"), Some(stem)) =
+            (path.extension().and_then(|e| e.to_str()), path.file_stem())
+        {
             out.push(stem.to_string_lossy().into_owned());
         }
     }
@@ -178,10 +209,23 @@ mod tests {
         let opts = ReadOptions::default();
         let all = sequence_names(root.path(), Format::Mot, &opts).unwrap();
         assert_eq!(all, names(&["a", "b", "c"]));
-        assert_eq!(read_dataset(root.path(), Format::Mot, None, &opts).unwrap().len(), 3);
+        assert_eq!(
+            read_dataset(root.path(), Format::Mot, None, &opts)
+                .unwrap()
+                .len(),
+            3
+        );
         let split = split_by_names(root.path(), &all, &names(&["b"])).unwrap();
-        assert_eq!(split, Split { train: names(&["a", "c"]), val: names(&["b"]) });
-        let err = split_by_names(root.path(), &all, &names(&["zz"])).unwrap_err().to_string();
+        assert_eq!(
+            split,
+            Split {
+                train: names(&["a", "c"]),
+                val: names(&["b"])
+            }
+        );
+        let err = split_by_names(root.path(), &all, &names(&["zz"]))
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("zz"), "{err}");
         assert!(split_by_names(root.path(), &all, &all).is_err());
     }
@@ -202,16 +246,31 @@ mod tests {
         let val = names(&[JRDB_VALIDATION[0]]);
         let split = split_by_names(root.path(), &all, &val).unwrap();
         assert_eq!(split.train, names(&["bytes-cafe-2019-02-07_0"]));
-        let loaded = read_dataset(root.path(), Format::Jrdb, Some(&split.val), &ReadOptions::default()).unwrap();
+        let loaded = read_dataset(
+            root.path(),
+            Format::Jrdb,
+            Some(&split.val),
+            &ReadOptions::default(),
+        )
+        .unwrap();
         assert_eq!(loaded[0].sequence.annotation_count(), 1);
     }
 
     #[test]
     fn empty_roots_are_errors() {
         let root = tempfile::tempdir().unwrap();
-        let err = sequence_names(root.path(), Format::Mot, &ReadOptions::default()).unwrap_err().to_string();
+        let err = sequence_names(root.path(), Format::Mot, &ReadOptions::default())
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("no sequence folders"), "{err}");
-        assert!(sequence_names(&root.path().join("missing"), Format::Mot, &ReadOptions::default()).is_err());
+        assert!(
+            sequence_names(
+                &root.path().join("missing"),
+                Format::Mot,
+                &ReadOptions::default()
+            )
+            .is_err()
+        );
     }
 
     #[test]
@@ -221,8 +280,18 @@ mod tests {
             parse_name_list("name\nMOT17-02\n\n# c\n MOT17-04 \n", p).unwrap(),
             names(&["MOT17-02", "MOT17-04"])
         );
-        assert!(parse_name_list("a\n../b\n", p).unwrap_err().to_string().contains("val.txt:2"));
-        assert!(parse_name_list("a\na\n", p).unwrap_err().to_string().contains("twice"));
+        assert!(
+            parse_name_list("a\n../b\n", p)
+                .unwrap_err()
+                .to_string()
+                .contains("val.txt:2")
+        );
+        assert!(
+            parse_name_list("a\na\n", p)
+                .unwrap_err()
+                .to_string()
+                .contains("twice")
+        );
     }
 
     proptest! {

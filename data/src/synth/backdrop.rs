@@ -51,11 +51,24 @@ impl Backdrop {
     /// Draws surroundings from `rng`.
     pub fn sample(rng: &mut Rng) -> Self {
         let (blocks, block_of, skyline) = sample_skyline(rng);
-        let grounds = [[95.0, 95.0, 100.0], [150.0, 140.0, 125.0], [70.0, 110.0, 50.0], [125.0, 105.0, 80.0]];
+        let grounds = [
+            [95.0, 95.0, 100.0],
+            [150.0, 140.0, 125.0],
+            [70.0, 110.0, 50.0],
+            [125.0, 105.0, 80.0],
+        ];
         let (zenith, horizon, tint) = match rng.below(3) {
             0 => ([70.0, 120.0, 200.0], [185.0, 205.0, 225.0], [1.0, 1.0, 1.0]),
-            1 => ([60.0, 70.0, 130.0], [230.0, 170.0, 120.0], [0.85, 0.72, 0.6]),
-            _ => ([150.0, 155.0, 165.0], [200.0, 200.0, 205.0], [0.9, 0.9, 0.92]),
+            1 => (
+                [60.0, 70.0, 130.0],
+                [230.0, 170.0, 120.0],
+                [0.85, 0.72, 0.6],
+            ),
+            _ => (
+                [150.0, 155.0, 165.0],
+                [200.0, 200.0, 205.0],
+                [0.9, 0.9, 0.92],
+            ),
         };
         Self {
             skyline,
@@ -80,7 +93,13 @@ impl Backdrop {
 
     /// Colour seen at world azimuth `azimuth` (with its cosine and sine) and elevation `elev`
     /// from a camera `cam_height` metres above the ground, before lighting.
-    pub fn colour(&self, azimuth: f64, cos_sin: (f64, f64), elev: f64, cam_height: f64) -> [f64; 3] {
+    pub fn colour(
+        &self,
+        azimuth: f64,
+        cos_sin: (f64, f64),
+        elev: f64,
+        cam_height: f64,
+    ) -> [f64; 3] {
         let base_elev = -(cam_height / SKYLINE_DISTANCE).atan();
         if elev < base_elev {
             return self.ground_colour(cos_sin, cam_height / (-elev).tan());
@@ -95,11 +114,18 @@ impl Backdrop {
 
     fn ground_colour(&self, (c, s): (f64, f64), dist: f64) -> [f64; 3] {
         let (wx, wy) = (dist * c, dist * s);
-        let (fx, fy) = ((wx / self.tile).rem_euclid(1.0), (wy / self.tile).rem_euclid(1.0));
+        let (fx, fy) = (
+            (wx / self.tile).rem_euclid(1.0),
+            (wy / self.tile).rem_euclid(1.0),
+        );
         let edge = fx.min(1.0 - fx).min(fy).min(1.0 - fy);
         // Grout lines fade with distance, where they would only alias.
         let contrast = 1.0 / (1.0 + dist / 5.0);
-        let line = if edge < 0.06 { 1.0 - (1.0 - self.grout) * contrast } else { 1.0 };
+        let line = if edge < 0.06 {
+            1.0 - (1.0 - self.grout) * contrast
+        } else {
+            1.0
+        };
         let grain = fractal_noise(wx * 2.0, wy * 2.0, self.seed);
         let patch = value_noise(wx / 5.0, wy / 5.0, self.seed ^ 1);
         let k = line * (0.8 + 0.25 * grain * contrast.sqrt() + 0.2 * patch);
@@ -128,7 +154,11 @@ impl Backdrop {
         let up = (elev / (0.35 * PI)).clamp(0.0, 1.0);
         let sky = mix(self.horizon, self.zenith, up.sqrt());
         let cloud = value_noise(azimuth * 6.0, elev * 14.0, self.seed ^ 3);
-        mix(sky, [240.0, 240.0, 245.0], ((cloud - 0.55) * 2.5).clamp(0.0, 0.8))
+        mix(
+            sky,
+            [240.0, 240.0, 245.0],
+            ((cloud - 0.55) * 2.5).clamp(0.0, 0.8),
+        )
     }
 }
 
@@ -149,16 +179,35 @@ fn sample_skyline(rng: &mut Rng) -> (Vec<Block>, Vec<u16>, Vec<f32>) {
         };
         let grey = rng.uniform(70.0, 200.0);
         let colour = match kind {
-            BlockKind::Building => [grey * rng.uniform(0.85, 1.15), grey, grey * rng.uniform(0.8, 1.1)],
-            BlockKind::Trees => [rng.uniform(30.0, 70.0), rng.uniform(70.0, 120.0), rng.uniform(25.0, 55.0)],
+            BlockKind::Building => [
+                grey * rng.uniform(0.85, 1.15),
+                grey,
+                grey * rng.uniform(0.8, 1.1),
+            ],
+            BlockKind::Trees => [
+                rng.uniform(30.0, 70.0),
+                rng.uniform(70.0, 120.0),
+                rng.uniform(25.0, 55.0),
+            ],
             BlockKind::Open => [110.0, 120.0, 110.0],
         };
-        let window = [rng.uniform(30.0, 80.0), rng.uniform(50.0, 100.0), rng.uniform(80.0, 140.0)];
+        let window = [
+            rng.uniform(30.0, 80.0),
+            rng.uniform(50.0, 100.0),
+            rng.uniform(80.0, 140.0),
+        ];
         let index = blocks.len() as u16;
-        blocks.push(Block { kind, colour, window });
+        blocks.push(Block {
+            kind,
+            colour,
+            window,
+        });
         for b in bin..(bin + width).min(SKYLINE_BINS) {
-            let bump =
-                if kind == BlockKind::Trees { 0.7 + 0.3 * value_noise(b as f64 / 12.0, 0.0, noise_seed) } else { 1.0 };
+            let bump = if kind == BlockKind::Trees {
+                0.7 + 0.3 * value_noise(b as f64 / 12.0, 0.0, noise_seed)
+            } else {
+                1.0
+            };
             skyline[b] = (height * bump) as f32;
             block_of[b] = index;
         }
@@ -169,7 +218,11 @@ fn sample_skyline(rng: &mut Rng) -> (Vec<Block>, Vec<u16>, Vec<f32>) {
 
 /// `a + (b − a) t`, per channel.
 pub(crate) fn mix(a: [f64; 3], b: [f64; 3], t: f64) -> [f64; 3] {
-    [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t, a[2] + (b[2] - a[2]) * t]
+    [
+        a[0] + (b[0] - a[0]) * t,
+        a[1] + (b[1] - a[1]) * t,
+        a[2] + (b[2] - a[2]) * t,
+    ]
 }
 
 #[cfg(test)]
@@ -182,8 +235,10 @@ mod tests {
         let down = b.colour(1.0, (1f64.cos(), 1f64.sin()), -0.6, 0.7);
         let up = b.colour(1.0, (1f64.cos(), 1f64.sin()), 1.2, 0.7);
         assert_ne!(down, up);
-        let samples: Vec<[f64; 3]> =
-            (0..64).map(|i| i as f64 * 0.1).map(|a| b.colour(a, (a.cos(), a.sin()), -0.3, 0.7)).collect();
+        let samples: Vec<[f64; 3]> = (0..64)
+            .map(|i| i as f64 * 0.1)
+            .map(|a| b.colour(a, (a.cos(), a.sin()), -0.3, 0.7))
+            .collect();
         let distinct = samples.windows(2).filter(|w| w[0] != w[1]).count();
         assert!(distinct > 30, "ground is flat: {distinct}");
         for c in samples.iter().flatten() {

@@ -95,23 +95,56 @@ impl Default for SynthConfig {
 impl SynthConfig {
     /// Checks the knobs; the message says which one is wrong.
     pub fn validate(&self) -> std::result::Result<(), String> {
-        let finite =
-            [self.frame_rate, self.crowd, self.min_distance, self.max_distance, self.camera_height, self.motion_scale];
+        let finite = [
+            self.frame_rate,
+            self.crowd,
+            self.min_distance,
+            self.max_distance,
+            self.camera_height,
+            self.motion_scale,
+        ];
         if finite.iter().any(|v| !v.is_finite()) {
             return Err("every knob must be a finite number".into());
         }
         let checks = [
-            (self.width >= 16 && self.width <= 16_384, "width must be in 16..=16384"),
-            (self.height >= 8 && self.height <= self.width, "height must be in 8..=width"),
-            (self.frames >= 1 && self.frames <= 1_000_000, "frames must be in 1..=1000000"),
+            (
+                self.width >= 16 && self.width <= 16_384,
+                "width must be in 16..=16384",
+            ),
+            (
+                self.height >= 8 && self.height <= self.width,
+                "height must be in 8..=width",
+            ),
+            (
+                self.frames >= 1 && self.frames <= 1_000_000,
+                "frames must be in 1..=1000000",
+            ),
             (self.frame_rate > 0.0, "frame rate must be positive"),
-            (self.crowd >= 0.0 && self.crowd <= 200.0, "crowd must be in 0..=200"),
-            (self.min_distance >= 0.5, "min distance must be at least 0.5 m"),
-            (self.max_distance > self.min_distance, "max distance must exceed min distance"),
-            (self.camera_height > 0.0 && self.camera_height < 1.4, "camera height must be in (0, 1.4) m"),
-            (self.motion_scale >= 0.0 && self.motion_scale <= 5.0, "motion scale must be in 0..=5"),
+            (
+                self.crowd >= 0.0 && self.crowd <= 200.0,
+                "crowd must be in 0..=200",
+            ),
+            (
+                self.min_distance >= 0.5,
+                "min distance must be at least 0.5 m",
+            ),
+            (
+                self.max_distance > self.min_distance,
+                "max distance must exceed min distance",
+            ),
+            (
+                self.camera_height > 0.0 && self.camera_height < 1.4,
+                "camera height must be in (0, 1.4) m",
+            ),
+            (
+                self.motion_scale >= 0.0 && self.motion_scale <= 5.0,
+                "motion scale must be in 0..=5",
+            ),
         ];
-        checks.iter().find(|(ok, _)| !ok).map_or(Ok(()), |(_, m)| Err((*m).to_string()))
+        checks
+            .iter()
+            .find(|(ok, _)| !ok)
+            .map_or(Ok(()), |(_, m)| Err((*m).to_string()))
     }
 }
 
@@ -159,16 +192,33 @@ pub struct SynthSequence {
 impl SynthSequence {
     /// The sequence drawn from `seed`, named `name`. Fails on invalid knobs.
     pub fn new(config: &SynthConfig, seed: u64, name: impl Into<String>) -> Result<Self> {
-        config.validate().map_err(|m| DataError::invalid("synthetic data settings", m))?;
+        config
+            .validate()
+            .map_err(|m| DataError::invalid("synthetic data settings", m))?;
         let rng = Rng::new(seed);
         let scene = Scene::sample(&mut rng.fork(10), config);
         let backdrop = Backdrop::sample(&mut rng.fork(20));
-        Ok(Self { name: name.into(), config: config.clone(), seed, scene, backdrop })
+        Ok(Self {
+            name: name.into(),
+            config: config.clone(),
+            seed,
+            scene,
+            backdrop,
+        })
     }
 
     /// Sequence `index` of `split` of the data set with base seed `base`.
-    pub fn for_split(config: &SynthConfig, base: u64, split: SynthSplit, index: u32) -> Result<Self> {
-        Self::new(config, sequence_seed(base, split, index), sequence_name(split, index))
+    pub fn for_split(
+        config: &SynthConfig,
+        base: u64,
+        split: SynthSplit,
+        index: u32,
+    ) -> Result<Self> {
+        Self::new(
+            config,
+            sequence_seed(base, split, index),
+            sequence_name(split, index),
+        )
     }
 
     /// The sequence name.
@@ -192,12 +242,19 @@ impl SynthSequence {
     }
 
     fn camera(&self) -> Camera {
-        Camera { width: self.config.width, height: self.config.height, max_distance: self.config.max_distance }
+        Camera {
+            width: self.config.width,
+            height: self.config.height,
+            max_distance: self.config.max_distance,
+        }
     }
 
     fn check_index(&self, index: usize) -> Result<f64> {
         if index >= self.len() {
-            let m = format!("frame index {index} outside the sequence's {} frames", self.len());
+            let m = format!(
+                "frame index {index} outside the sequence's {} frames",
+                self.len()
+            );
             return Err(DataError::invalid(&self.name, m));
         }
         Ok(index as f64 / self.config.frame_rate)
@@ -207,15 +264,28 @@ impl SynthSequence {
     pub fn frame(&self, index: usize) -> Result<(RgbImage, Vec<Annotation>)> {
         let t = self.check_index(index)?;
         let mut image = RgbImage::new(self.config.width, self.config.height);
-        let anns =
-            render::render(&self.scene, &self.backdrop, self.camera(), t, self.frame_seed(index), Some(&mut image));
+        let anns = render::render(
+            &self.scene,
+            &self.backdrop,
+            self.camera(),
+            t,
+            self.frame_seed(index),
+            Some(&mut image),
+        );
         Ok((image, anns))
     }
 
     /// The ground truth of frame `index` alone (no pixels drawn; the same boxes as [`Self::frame`]).
     pub fn annotations(&self, index: usize) -> Result<Vec<Annotation>> {
         let t = self.check_index(index)?;
-        Ok(render::render(&self.scene, &self.backdrop, self.camera(), t, self.frame_seed(index), None))
+        Ok(render::render(
+            &self.scene,
+            &self.backdrop,
+            self.camera(),
+            t,
+            self.frame_seed(index),
+            None,
+        ))
     }
 
     fn frame_seed(&self, index: usize) -> u64 {
@@ -231,13 +301,22 @@ impl SynthSequence {
                 Ok(Frame {
                     number: i as u32 + 1,
                     timestamp: i as f64 / renderer.config.frame_rate,
-                    image: ImageSource::Rendered { renderer: renderer.clone(), index: i },
+                    image: ImageSource::Rendered {
+                        renderer: renderer.clone(),
+                        index: i,
+                    },
                     annotations: renderer.annotations(i)?,
                 })
             })
             .collect::<Result<Vec<_>>>()?;
         let c = &renderer.config;
-        Ok(Sequence { name: renderer.name.clone(), width: c.width, height: c.height, frame_rate: c.frame_rate, frames })
+        Ok(Sequence {
+            name: renderer.name.clone(),
+            width: c.width,
+            height: c.height,
+            frame_rate: c.frame_rate,
+            frames,
+        })
     }
 
     /// Writes the sequence in the MOTChallenge layout under `dir` (`img1/000001.jpg…`,
@@ -246,15 +325,21 @@ impl SynthSequence {
     pub fn write_mot(&self, dir: &Path, progress: &(dyn Fn(usize) + Sync)) -> Result<()> {
         let img_dir = dir.join("img1");
         std::fs::create_dir_all(&img_dir).map_err(|e| DataError::io(&img_dir, e))?;
-        let workers = std::thread::available_parallelism().map_or(1, |n| n.get()).min(self.len());
+        let workers = std::thread::available_parallelism()
+            .map_or(1, |n| n.get())
+            .min(self.len());
         let next = AtomicUsize::new(0);
         let done = AtomicUsize::new(0);
         let per_worker = std::thread::scope(|s| {
-            let handles: Vec<_> =
-                (0..workers).map(|_| s.spawn(|| self.write_frames(&img_dir, &next, &done, progress))).collect();
+            let handles: Vec<_> = (0..workers)
+                .map(|_| s.spawn(|| self.write_frames(&img_dir, &next, &done, progress)))
+                .collect();
             handles
                 .into_iter()
-                .map(|h| h.join().unwrap_or_else(|_| Err(DataError::invalid(dir, "a frame writer crashed"))))
+                .map(|h| {
+                    h.join()
+                        .unwrap_or_else(|_| Err(DataError::invalid(dir, "a frame writer crashed")))
+                })
                 .collect::<Result<Vec<_>>>()
         })?;
         let mut rows: Vec<GtRow> = per_worker.into_iter().flatten().collect();
@@ -322,8 +407,15 @@ pub fn write_jpeg(path: &Path, image: &RgbImage) -> Result<()> {
 }
 
 /// The first `count` sequences of `split`, in memory, rendering on demand.
-pub fn synth_split(config: &SynthConfig, base: u64, split: SynthSplit, count: u32) -> Result<Vec<Sequence>> {
-    (0..count).map(|i| SynthSequence::for_split(config, base, split, i)?.into_sequence()).collect()
+pub fn synth_split(
+    config: &SynthConfig,
+    base: u64,
+    split: SynthSplit,
+    count: u32,
+) -> Result<Vec<Sequence>> {
+    (0..count)
+        .map(|i| SynthSequence::for_split(config, base, split, i)?.into_sequence())
+        .collect()
 }
 
 #[cfg(test)]
@@ -332,7 +424,12 @@ mod tests {
     use std::collections::HashSet;
 
     fn small() -> SynthConfig {
-        SynthConfig { width: 256, height: 64, frames: 40, ..SynthConfig::default() }
+        SynthConfig {
+            width: 256,
+            height: 64,
+            frames: 40,
+            ..SynthConfig::default()
+        }
     }
 
     #[test]
@@ -349,10 +446,22 @@ mod tests {
     #[test]
     fn bad_knobs_are_rejected() {
         for bad in [
-            SynthConfig { width: 4, ..small() },
-            SynthConfig { frames: 0, ..small() },
-            SynthConfig { min_distance: 8.0, ..small() },
-            SynthConfig { frame_rate: f64::NAN, ..small() },
+            SynthConfig {
+                width: 4,
+                ..small()
+            },
+            SynthConfig {
+                frames: 0,
+                ..small()
+            },
+            SynthConfig {
+                min_distance: 8.0,
+                ..small()
+            },
+            SynthConfig {
+                frame_rate: f64::NAN,
+                ..small()
+            },
         ] {
             let err = SynthSequence::new(&bad, 1, "x").unwrap_err().to_string();
             assert!(err.contains("synthetic data settings"), "{err}");
@@ -369,7 +478,11 @@ mod tests {
         assert_eq!(ia, ib);
         assert_eq!(aa, ab);
         assert_ne!(ia, c.frame(17).unwrap().0);
-        assert_eq!(a.annotations(17).unwrap(), aa, "annotation-only pass must match the render");
+        assert_eq!(
+            a.annotations(17).unwrap(),
+            aa,
+            "annotation-only pass must match the render"
+        );
         assert!(a.frame(40).is_err());
     }
 
@@ -387,7 +500,11 @@ mod tests {
                 heights.push(b.h);
             }
             let distinct: HashSet<[u8; 3]> = img.pixels().map(|p| p.0).collect();
-            assert!(distinct.len() > 500, "background too flat: {} colours", distinct.len());
+            assert!(
+                distinct.len() > 500,
+                "background too flat: {} colours",
+                distinct.len()
+            );
         }
         assert!(!heights.is_empty());
     }
@@ -395,7 +512,10 @@ mod tests {
     #[test]
     fn sizes_vary_people_cross_the_seam_and_occlude() {
         // A longer sequence at the default size, annotations only.
-        let cfg = SynthConfig { frames: 450, ..SynthConfig::default() };
+        let cfg = SynthConfig {
+            frames: 450,
+            ..SynthConfig::default()
+        };
         let s = SynthSequence::new(&cfg, 3, "long").unwrap();
         let (mut hmin, mut hmax, mut seam, mut occluded) = (f64::MAX, 0.0f64, 0, 0);
         let mut ids = HashSet::new();
@@ -425,7 +545,10 @@ mod tests {
                 if p.is_dir() {
                     stack.push(p);
                 } else {
-                    out.insert(p.strip_prefix(dir).unwrap().display().to_string(), std::fs::read(&p).unwrap());
+                    out.insert(
+                        p.strip_prefix(dir).unwrap().display().to_string(),
+                        std::fs::read(&p).unwrap(),
+                    );
                 }
             }
         }
@@ -434,16 +557,32 @@ mod tests {
 
     #[test]
     fn written_files_are_byte_identical_for_one_seed_and_read_back() {
-        let cfg = SynthConfig { frames: 12, ..small() };
-        let (a, b, c) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+        let cfg = SynthConfig {
+            frames: 12,
+            ..small()
+        };
+        let (a, b, c) = (
+            tempfile::tempdir().unwrap(),
+            tempfile::tempdir().unwrap(),
+            tempfile::tempdir().unwrap(),
+        );
         let count = AtomicUsize::new(0);
         let progress = |n: usize| {
             count.fetch_max(n, Ordering::Relaxed);
         };
-        SynthSequence::new(&cfg, 99, "s").unwrap().write_mot(a.path(), &progress).unwrap();
+        SynthSequence::new(&cfg, 99, "s")
+            .unwrap()
+            .write_mot(a.path(), &progress)
+            .unwrap();
         assert_eq!(count.load(Ordering::Relaxed), 12);
-        SynthSequence::new(&cfg, 99, "s").unwrap().write_mot(b.path(), &|_| {}).unwrap();
-        SynthSequence::new(&cfg, 100, "s").unwrap().write_mot(c.path(), &|_| {}).unwrap();
+        SynthSequence::new(&cfg, 99, "s")
+            .unwrap()
+            .write_mot(b.path(), &|_| {})
+            .unwrap();
+        SynthSequence::new(&cfg, 100, "s")
+            .unwrap()
+            .write_mot(c.path(), &|_| {})
+            .unwrap();
         let (fa, fb, fc) = (files(a.path()), files(b.path()), files(c.path()));
         assert_eq!(fa.len(), 12 + 2);
         assert!(fa.contains_key("img1/000012.jpg") && fa.contains_key("gt/gt.txt"));
@@ -452,9 +591,20 @@ mod tests {
 
         // Round trip: the MOT reader gives back the generator's annotations.
         let s = SynthSequence::new(&cfg, 99, "s").unwrap();
-        let read = crate::dataset::mot::read_mot_sequence(a.path(), &crate::dataset::ReadOptions::default()).unwrap();
+        let read = crate::dataset::mot::read_mot_sequence(
+            a.path(),
+            &crate::dataset::ReadOptions::default(),
+        )
+        .unwrap();
         assert!(read.warnings.is_empty());
-        assert_eq!((read.sequence.width, read.sequence.height, read.sequence.len()), (256, 64, 12));
+        assert_eq!(
+            (
+                read.sequence.width,
+                read.sequence.height,
+                read.sequence.len()
+            ),
+            (256, 64, 12)
+        );
         for (i, frame) in read.sequence.frames.iter().enumerate() {
             assert_eq!(frame.annotations, s.annotations(i).unwrap(), "frame {i}");
         }
@@ -467,7 +617,10 @@ mod tests {
             .map(|(&x, &y)| (f64::from(x) - f64::from(y)).abs())
             .sum::<f64>()
             / rendered.as_raw().len() as f64;
-        assert!(mean_abs < 6.0, "JPEG differs from the render by {mean_abs} on average");
+        assert!(
+            mean_abs < 6.0,
+            "JPEG differs from the render by {mean_abs} on average"
+        );
     }
 
     #[test]

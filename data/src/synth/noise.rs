@@ -41,7 +41,10 @@ mod tests {
             let (x, y) = (i as f64 * 0.173 - 40.0, i as f64 * 0.071 - 9.0);
             let v = value_noise(x, y, 1);
             assert!((0.0..1.0).contains(&v));
-            assert!((value_noise(x + 1e-6, y, 1) - v).abs() < 1e-4, "continuity at {x},{y}");
+            assert!(
+                (value_noise(x + 1e-6, y, 1) - v).abs() < 1e-4,
+                "continuity at {x},{y}"
+            );
             assert!((0.0..1.0).contains(&fractal_noise(x, y, 2)));
         }
         assert_eq!(value_noise(3.0, 4.0, 9), lattice(3, 4, 9));

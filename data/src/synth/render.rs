@@ -89,10 +89,21 @@ pub(crate) fn render(
     // Painter's order: far to near, so nearer figures cover farther ones.
     views.reverse();
     let pixels = camera.width as usize * camera.height as usize;
-    let mut cover = Coverage { owner: vec![0; pixels], painted: vec![0; views.len()] };
+    let mut cover = Coverage {
+        owner: vec![0; pixels],
+        painted: vec![0; views.len()],
+    };
     let mut boxes = Vec::with_capacity(views.len());
     for (k, view) in views.iter().enumerate() {
-        boxes.push(draw_figure(view, k, backdrop, camera, pose, &mut cover, image.as_deref_mut()));
+        boxes.push(draw_figure(
+            view,
+            k,
+            backdrop,
+            camera,
+            pose,
+            &mut cover,
+            image.as_deref_mut(),
+        ));
     }
     annotations(&views, &boxes, &cover, camera)
 }
@@ -105,7 +116,8 @@ fn visible_figures(scene: &Scene, pose: Pose, t: f64) -> Vec<View<'_>> {
             let [x, y] = figure.position(t)?;
             let world_azimuth = y.atan2(x);
             let azimuth = (world_azimuth - pose.yaw + TAU / 2.0).rem_euclid(TAU) - TAU / 2.0;
-            let across = -figure.heading[0] * world_azimuth.sin() + figure.heading[1] * world_azimuth.cos();
+            let across =
+                -figure.heading[0] * world_azimuth.sin() + figure.heading[1] * world_azimuth.cos();
             Some(View {
                 figure,
                 azimuth,
@@ -119,7 +131,13 @@ fn visible_figures(scene: &Scene, pose: Pose, t: f64) -> Vec<View<'_>> {
         .collect()
 }
 
-fn draw_backdrop(img: &mut RgbImage, backdrop: &Backdrop, camera: Camera, pose: Pose, frame_seed: u64) {
+fn draw_backdrop(
+    img: &mut RgbImage,
+    backdrop: &Backdrop,
+    camera: Camera,
+    pose: Pose,
+    frame_seed: u64,
+) {
     let w = camera.width as usize;
     // Per column: world azimuth, its cosine and sine, the tilt offset, and the light.
     type Column = (f64, (f64, f64), f64, [f64; 3]);
@@ -128,7 +146,12 @@ fn draw_backdrop(img: &mut RgbImage, backdrop: &Backdrop, camera: Camera, pose: 
             let az = (f64::from(x) + 0.5) / camera.px_per_rad() - TAU / 2.0;
             let world = az + pose.yaw;
             let tilt = pose.pitch * az.cos() + pose.roll * az.sin();
-            (world, (world.cos(), world.sin()), tilt, backdrop.light(world))
+            (
+                world,
+                (world.cos(), world.sin()),
+                tilt,
+                backdrop.light(world),
+            )
         })
         .collect();
     for (y, row) in img.as_mut().chunks_exact_mut(3 * w).enumerate() {
@@ -191,11 +214,16 @@ fn draw_figure(
                 }
                 if let Some(img) = image.as_deref_mut() {
                     // Cylinder shading across the part, then haze with distance.
-                    let across = ((c as f64 + 0.5 - 0.5 * (xl + xr)) / (0.5 * (xr - xl)).max(0.5)).clamp(-1.0, 1.0);
+                    let across = ((c as f64 + 0.5 - 0.5 * (xl + xr)) / (0.5 * (xr - xl)).max(0.5))
+                        .clamp(-1.0, 1.0);
                     let shade = 0.72 + 0.28 * (1.0 - across * across);
                     let lit = [0, 1, 2].map(|i| part.colour[i] * light[i] * shade);
                     let rgb = mix(lit, backdrop.horizon, fog);
-                    img.put_pixel(x as u32, y, image::Rgb(rgb.map(|v| v.clamp(0.0, 255.0) as u8)));
+                    img.put_pixel(
+                        x as u32,
+                        y,
+                        image::Rgb(rgb.map(|v| v.clamp(0.0, 255.0) as u8)),
+                    );
                 }
             }
         }
@@ -211,12 +239,28 @@ fn parts(view: &View, z: f64) -> [Option<Part>; 3] {
     let n = z / f.height;
     let scale = f.height / 1.75;
     let swing = view.half_stride * view.across * view.phase.sin();
-    let part = |offset, half_width, colour| Some(Part { offset, half_width, colour });
+    let part = |offset, half_width, colour| {
+        Some(Part {
+            offset,
+            half_width,
+            colour,
+        })
+    };
     if n < 0.47 {
         let lift = 1.0 - n / 0.47;
-        let colour = if n < 0.035 { [35.0, 30.0, 30.0] } else { look.pants };
+        let colour = if n < 0.035 {
+            [35.0, 30.0, 30.0]
+        } else {
+            look.pants
+        };
         let half_width = scale * (0.05 + 0.025 * n / 0.47);
-        let leg = |side: f64| part(side * 0.085 * scale + side * swing * lift, half_width, colour);
+        let leg = |side: f64| {
+            part(
+                side * 0.085 * scale + side * swing * lift,
+                half_width,
+                colour,
+            )
+        };
         return [leg(1.0), leg(-1.0), None];
     }
     if n < 0.82 {
@@ -232,7 +276,11 @@ fn parts(view: &View, z: f64) -> [Option<Part>; 3] {
         let sleeve = if n < 0.55 { look.skin } else { shirt };
         // Arms swing opposite to the legs.
         let arm = |side: f64| {
-            part(side * (f.shoulder + 0.035 * scale) - side * 0.6 * swing * (0.82 - n) / 0.32, 0.035 * scale, sleeve)
+            part(
+                side * (f.shoulder + 0.035 * scale) - side * 0.6 * swing * (0.82 - n) / 0.32,
+                0.035 * scale,
+                sleeve,
+            )
         };
         return [torso, arm(1.0), arm(-1.0)];
     }
@@ -240,7 +288,10 @@ fn parts(view: &View, z: f64) -> [Option<Part>; 3] {
         return [part(0.0, 0.045 * scale, look.skin), None, None];
     }
     let (centre, radius) = (0.925 * f.height, 0.075 * f.height);
-    let half_width = (radius * radius - (z - centre).powi(2)).max(0.0).sqrt().max(0.02 * scale);
+    let half_width = (radius * radius - (z - centre).powi(2))
+        .max(0.0)
+        .sqrt()
+        .max(0.02 * scale);
     let colour = if n > 0.95 { look.hair } else { look.skin };
     [part(0.0, half_width, colour), None, None]
 }
@@ -271,7 +322,11 @@ fn annotations(
             }
             let bbox = BBox::new(left, top, right - left, bottom - top).wrapped(w);
             let visibility = owned[k] as f32 / cover.painted[k] as f32;
-            Some(Annotation { id: view.figure.id, bbox, visibility })
+            Some(Annotation {
+                id: view.figure.id,
+                bbox,
+                visibility,
+            })
         })
         .collect();
     out.sort_by_key(|a| a.id);

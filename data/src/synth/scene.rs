@@ -69,7 +69,10 @@ impl Figure {
         let (amp, freq, phase) = self.sway;
         let side = amp * (TAU * freq * t + phase).sin();
         let [ux, uy] = self.heading;
-        Some([self.origin[0] + s * ux - side * uy, self.origin[1] + s * uy + side * ux])
+        Some([
+            self.origin[0] + s * ux - side * uy,
+            self.origin[1] + s * uy + side * ux,
+        ])
     }
 
     /// Gait phase in radians (constant while paused, so the legs stop).
@@ -81,7 +84,11 @@ impl Figure {
     pub fn half_stride(&self, t: f64) -> f64 {
         let since = t - self.t_enter;
         let paused = since > self.pause_at && since < self.pause_at + self.pause_len;
-        if paused { 0.0 } else { 0.35 * self.speed.min(1.6) }
+        if paused {
+            0.0
+        } else {
+            0.35 * self.speed.min(1.6)
+        }
     }
 }
 
@@ -127,14 +134,30 @@ impl Ego {
     fn sample(rng: &mut Rng, config: &SynthConfig) -> Self {
         let deg = PI / 180.0;
         let m = config.motion_scale;
-        let platform = if rng.chance(0.5) { Platform::Quadruped } else { Platform::WheelLegged };
-        let wave = |r: &mut Rng| (r.uniform(0.0, 0.6) * m, r.uniform(0.02, 0.12), r.uniform(0.0, TAU));
+        let platform = if rng.chance(0.5) {
+            Platform::Quadruped
+        } else {
+            Platform::WheelLegged
+        };
+        let wave = |r: &mut Rng| {
+            (
+                r.uniform(0.0, 0.6) * m,
+                r.uniform(0.02, 0.12),
+                r.uniform(0.0, TAU),
+            )
+        };
         let yaw_waves = [wave(rng), wave(rng), wave(rng)];
         let (pitch_amp, roll_amp, bob_amp) = match platform {
-            Platform::Quadruped => (rng.uniform(1.0, 2.5) * deg, rng.uniform(0.5, 1.5) * deg, rng.uniform(0.01, 0.03)),
-            Platform::WheelLegged => {
-                (rng.uniform(1.5, 3.0) * deg, rng.uniform(0.5, 1.5) * deg, rng.uniform(0.005, 0.02))
-            }
+            Platform::Quadruped => (
+                rng.uniform(1.0, 2.5) * deg,
+                rng.uniform(0.5, 1.5) * deg,
+                rng.uniform(0.01, 0.03),
+            ),
+            Platform::WheelLegged => (
+                rng.uniform(1.5, 3.0) * deg,
+                rng.uniform(0.5, 1.5) * deg,
+                rng.uniform(0.005, 0.02),
+            ),
         };
         Self {
             platform,
@@ -154,22 +177,40 @@ impl Ego {
 
     /// The camera pose at time `t` (seconds).
     pub fn pose(&self, t: f64) -> Pose {
-        let waves: f64 = self.yaw_waves.iter().map(|&(a, f, p)| a * (TAU * f * t + p).sin()).sum();
+        let waves: f64 = self
+            .yaw_waves
+            .iter()
+            .map(|&(a, f, p)| a * (TAU * f * t + p).sin())
+            .sum();
         let yaw = self.yaw0 + self.yaw_drift * t + waves;
         let g = TAU * self.gait_freq * t + self.phase;
         let (pitch, roll, bob) = match self.platform {
-            Platform::Quadruped => {
-                (self.pitch_amp * g.sin(), self.roll_amp * (0.5 * g).sin(), self.bob_amp * (g + 0.7).sin())
-            }
+            Platform::Quadruped => (
+                self.pitch_amp * g.sin(),
+                self.roll_amp * (0.5 * g).sin(),
+                self.bob_amp * (g + 0.7).sin(),
+            ),
             Platform::WheelLegged => {
                 // Stepping happens in bursts: a sharp envelope of a slow sine gates the gait.
-                let burst = (TAU * self.burst_freq * t + self.phase).sin().max(0.0).powi(4);
+                let burst = (TAU * self.burst_freq * t + self.phase)
+                    .sin()
+                    .max(0.0)
+                    .powi(4);
                 let slow = TAU * self.slow_freq * t + self.phase;
                 let pitch = 0.6 * self.pitch_amp * slow.sin() + self.pitch_amp * burst * g.sin();
-                (pitch, self.roll_amp * (0.7 * slow).cos(), self.bob_amp * burst * g.sin())
+                (
+                    pitch,
+                    self.roll_amp * (0.7 * slow).cos(),
+                    self.bob_amp * burst * g.sin(),
+                )
             }
         };
-        Pose { yaw, pitch, roll, cam_height: self.cam_height + bob }
+        Pose {
+            yaw,
+            pitch,
+            roll,
+            cam_height: self.cam_height + bob,
+        }
     }
 }
 
@@ -189,7 +230,9 @@ impl Scene {
         let mean_stay = 1.6 * config.max_distance / 1.25;
         let count = (config.crowd * (duration + mean_stay) / mean_stay).round() as usize;
         let mut figure_rng = rng.fork(2);
-        let mut figures: Vec<Figure> = (0..count).map(|_| sample_figure(&mut figure_rng, config, duration)).collect();
+        let mut figures: Vec<Figure> = (0..count)
+            .map(|_| sample_figure(&mut figure_rng, config, duration))
+            .collect();
         figures.sort_by(|a, b| a.t_enter.total_cmp(&b.t_enter));
         for (i, f) in figures.iter_mut().enumerate() {
             f.id = i as u64 + 1;
@@ -201,22 +244,32 @@ impl Scene {
 /// A figure whose walk overlaps `[0, duration]`.
 fn sample_figure(rng: &mut Rng, config: &SynthConfig, duration: f64) -> Figure {
     let sway_amp = rng.uniform(0.0, 0.4);
-    let closest =
-        rng.uniform(config.min_distance + sway_amp, (0.75 * config.max_distance).max(config.min_distance + sway_amp));
-    let half_path = (config.max_distance.powi(2) - closest.powi(2)).max(0.0).sqrt();
+    let closest = rng.uniform(
+        config.min_distance + sway_amp,
+        (0.75 * config.max_distance).max(config.min_distance + sway_amp),
+    );
+    let half_path = (config.max_distance.powi(2) - closest.powi(2))
+        .max(0.0)
+        .sqrt();
     let normal_angle = rng.uniform(0.0, TAU);
     let normal = [normal_angle.cos(), normal_angle.sin()];
     let turn = rng.sign();
     let heading = [-turn * normal[1], turn * normal[0]];
     let speed = rng.uniform(0.7, 1.8);
     let (pause_at, pause_len) = if rng.chance(0.3) {
-        (rng.uniform(0.0, 2.0 * half_path / speed), rng.uniform(1.0, 5.0))
+        (
+            rng.uniform(0.0, 2.0 * half_path / speed),
+            rng.uniform(1.0, 5.0),
+        )
     } else {
         (f64::INFINITY, 0.0)
     };
     let stay = 2.0 * half_path / speed + pause_len;
     let t_enter = rng.uniform(-stay, duration);
-    let origin = [closest * normal[0] - half_path * heading[0], closest * normal[1] - half_path * heading[1]];
+    let origin = [
+        closest * normal[0] - half_path * heading[0],
+        closest * normal[1] - half_path * heading[1],
+    ];
     let height = rng.uniform(1.5, 1.92);
     Figure {
         id: 0,
@@ -238,18 +291,41 @@ fn sample_figure(rng: &mut Rng, config: &SynthConfig, duration: f64) -> Figure {
 
 /// Clothing and skin colours (linear 0–255 values).
 fn sample_look(rng: &mut Rng) -> Look {
-    let colour = |r: &mut Rng| [r.uniform(20.0, 235.0), r.uniform(20.0, 235.0), r.uniform(20.0, 235.0)];
+    let colour = |r: &mut Rng| {
+        [
+            r.uniform(20.0, 235.0),
+            r.uniform(20.0, 235.0),
+            r.uniform(20.0, 235.0),
+        ]
+    };
     let shirt = colour(rng);
     let shirt2 = colour(rng);
-    let pants_palette =
-        [[40.0, 45.0, 70.0], [30.0, 30.0, 32.0], [110.0, 90.0, 70.0], [70.0, 80.0, 110.0], [150.0, 150.0, 140.0]];
+    let pants_palette = [
+        [40.0, 45.0, 70.0],
+        [30.0, 30.0, 32.0],
+        [110.0, 90.0, 70.0],
+        [70.0, 80.0, 110.0],
+        [150.0, 150.0, 140.0],
+    ];
     let pants = pants_palette[rng.below(pants_palette.len())];
     let tone = rng.uniform(0.35, 1.0);
     let skin = [235.0 * tone, 190.0 * tone, 160.0 * tone];
-    let hair_palette = [[25.0, 20.0, 18.0], [80.0, 55.0, 35.0], [170.0, 140.0, 90.0], [120.0, 120.0, 120.0]];
+    let hair_palette = [
+        [25.0, 20.0, 18.0],
+        [80.0, 55.0, 35.0],
+        [170.0, 140.0, 90.0],
+        [120.0, 120.0, 120.0],
+    ];
     let hair = hair_palette[rng.below(hair_palette.len())];
     let pattern = [Pattern::Plain, Pattern::Stripes, Pattern::TwoTone][rng.below(3)];
-    Look { shirt, shirt2, pattern, pants, skin, hair }
+    Look {
+        shirt,
+        shirt2,
+        pattern,
+        pants,
+        skin,
+        hair,
+    }
 }
 
 #[cfg(test)]
@@ -270,10 +346,15 @@ mod tests {
             while t <= f.t_exit {
                 let [x, y] = f.position(t).unwrap();
                 let d = x.hypot(y);
-                assert!(d >= c.min_distance - 1e-9 && d <= c.max_distance + 0.5, "d = {d}");
+                assert!(
+                    d >= c.min_distance - 1e-9 && d <= c.max_distance + 0.5,
+                    "d = {d}"
+                );
                 t += 0.25;
             }
-            assert!(f.position(f.t_enter - 0.01).is_none() && f.position(f.t_exit + 0.01).is_none());
+            assert!(
+                f.position(f.t_enter - 0.01).is_none() && f.position(f.t_exit + 0.01).is_none()
+            );
         }
         let ids: Vec<u64> = scene.figures.iter().map(|f| f.id).collect();
         assert_eq!(ids, (1..=ids.len() as u64).collect::<Vec<_>>());
@@ -284,16 +365,25 @@ mod tests {
         let scene = Scene::sample(&mut Rng::new(9), &config());
         let poses: Vec<Pose> = (0..300).map(|i| scene.ego.pose(i as f64 / 15.0)).collect();
         let max_pitch = poses.iter().map(|p| p.pitch.abs()).fold(0.0, f64::max);
-        assert!(max_pitch > 0.2f64.to_radians() && max_pitch < 6f64.to_radians(), "{max_pitch}");
+        assert!(
+            max_pitch > 0.2f64.to_radians() && max_pitch < 6f64.to_radians(),
+            "{max_pitch}"
+        );
         assert!(poses.iter().all(|p| (p.cam_height - 0.7).abs() < 0.05));
         assert!(poses.windows(2).any(|w| w[0].yaw != w[1].yaw));
     }
 
     #[test]
     fn zero_motion_scale_freezes_the_camera() {
-        let c = SynthConfig { motion_scale: 0.0, ..config() };
+        let c = SynthConfig {
+            motion_scale: 0.0,
+            ..config()
+        };
         let scene = Scene::sample(&mut Rng::new(2), &c);
         let (a, b) = (scene.ego.pose(0.0), scene.ego.pose(3.3));
-        assert_eq!((a.yaw, a.pitch, a.roll, a.cam_height), (b.yaw, b.pitch, b.roll, b.cam_height));
+        assert_eq!(
+            (a.yaw, a.pitch, a.roll, a.cam_height),
+            (b.yaw, b.pitch, b.roll, b.cam_height)
+        );
     }
 }

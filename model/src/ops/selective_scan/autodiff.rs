@@ -101,7 +101,7 @@ impl<B: SelectiveScanBackend, C: CheckpointStrategy> SelectiveScanBackend for Au
 #[cfg(test)]
 mod tests {
     use crate::ops::selective_scan::tests_support::{
-        SHAPES, assert_close, random_input, shape, tensor, uniform,
+        SHAPES, assert_close, input_grads, random_input, shape, tensor, tracked, uniform,
     };
     use crate::ops::selective_scan::{
         ScanShape, SelectiveScanBackend, SelectiveScanInput, reference, selective_scan,
@@ -111,18 +111,6 @@ mod tests {
     use burn::tensor::backend::{AutodiffBackend, Backend};
 
     /// Makes every input of the scan a tracked leaf.
-    fn tracked<B: AutodiffBackend>(i: SelectiveScanInput<B>) -> SelectiveScanInput<B> {
-        SelectiveScanInput {
-            u: i.u.require_grad(),
-            delta: i.delta.require_grad(),
-            a_log: i.a_log.require_grad(),
-            b: i.b.require_grad(),
-            c: i.c.require_grad(),
-            d: i.d.require_grad(),
-            delta_bias: i.delta_bias.require_grad(),
-        }
-    }
-
     /// A fixed random weighting of y, so the loss Σ w ⊙ y probes every output.
     fn weights<B: Backend>(s: ScanShape, seed: u64) -> Tensor<B, 3> {
         let dims = [s.batch, s.total_channels(), s.length];
@@ -142,15 +130,7 @@ mod tests {
             reference::forward(input.clone()).y
         };
         let g = (y * w).sum().backward();
-        vec![
-            input.u.grad(&g).unwrap().flatten(0, 2),
-            input.delta.grad(&g).unwrap().flatten(0, 2),
-            input.a_log.grad(&g).unwrap().flatten(0, 1),
-            input.b.grad(&g).unwrap().flatten(0, 3),
-            input.c.grad(&g).unwrap().flatten(0, 3),
-            input.d.grad(&g).unwrap(),
-            input.delta_bias.grad(&g).unwrap(),
-        ]
+        input_grads(&input, &g)
     }
 
     const NAMES: [&str; 7] = ["u", "delta", "a_log", "b", "c", "d", "delta_bias"];

@@ -386,7 +386,37 @@ mod tests {
 #[cfg(test)]
 pub(crate) mod tests_support {
     use super::{ScanShape, SelectiveScanInput};
+    use burn::tensor::backend::AutodiffBackend;
     use burn::tensor::{Element, Tensor, TensorData, backend::Backend};
+
+    /// The input with every tensor tracked for gradients.
+    pub fn tracked<B: AutodiffBackend>(i: SelectiveScanInput<B>) -> SelectiveScanInput<B> {
+        SelectiveScanInput {
+            u: i.u.require_grad(),
+            delta: i.delta.require_grad(),
+            a_log: i.a_log.require_grad(),
+            b: i.b.require_grad(),
+            c: i.c.require_grad(),
+            d: i.d.require_grad(),
+            delta_bias: i.delta_bias.require_grad(),
+        }
+    }
+
+    /// The gradients of the seven inputs (in the order u, Δ, A_log, B, C, D, Δ bias), flattened.
+    pub fn input_grads<B: AutodiffBackend>(
+        i: &SelectiveScanInput<B>,
+        g: &B::Gradients,
+    ) -> Vec<Tensor<B::InnerBackend, 1>> {
+        vec![
+            i.u.grad(g).unwrap().flatten(0, 2),
+            i.delta.grad(g).unwrap().flatten(0, 2),
+            i.a_log.grad(g).unwrap().flatten(0, 1),
+            i.b.grad(g).unwrap().flatten(0, 3),
+            i.c.grad(g).unwrap().flatten(0, 3),
+            i.d.grad(g).unwrap(),
+            i.delta_bias.grad(g).unwrap(),
+        ]
+    }
 
     /// Uniform values in `[lo, hi)` from a seeded xorshift, identical on every backend.
     pub fn uniform(seed: u64, count: usize, lo: f64, hi: f64) -> Vec<f64> {

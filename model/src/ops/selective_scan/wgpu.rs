@@ -36,7 +36,9 @@ impl<F: FloatElement, I: IntElement, BT: BoolElement> SelectiveScanBackend
 
 #[cfg(test)]
 mod tests {
-    use crate::ops::selective_scan::tests_support::{assert_close, random_input, shape};
+    use crate::ops::selective_scan::tests_support::{
+        assert_close, input_grads, random_input, shape, tracked,
+    };
     use crate::ops::selective_scan::{SelectiveScanInput, selective_scan};
     use burn::backend::{Autodiff, NdArray, Wgpu};
     use burn::tensor::Tensor;
@@ -53,26 +55,10 @@ mod tests {
     fn loss_grads<B: AutodiffBackend + crate::ops::selective_scan::SelectiveScanBackend>(
         i: SelectiveScanInput<B>,
     ) -> Vec<Tensor<B::InnerBackend, 1>> {
-        let i = SelectiveScanInput {
-            u: i.u.require_grad(),
-            delta: i.delta.require_grad(),
-            a_log: i.a_log.require_grad(),
-            b: i.b.require_grad(),
-            c: i.c.require_grad(),
-            d: i.d.require_grad(),
-            delta_bias: i.delta_bias.require_grad(),
-        };
+        let i = tracked(i);
         let y = selective_scan(i.clone()).unwrap().y;
         let g = (y.clone() * y).sum().backward();
-        vec![
-            i.u.grad(&g).unwrap().flatten(0, 2),
-            i.delta.grad(&g).unwrap().flatten(0, 2),
-            i.a_log.grad(&g).unwrap().flatten(0, 1),
-            i.b.grad(&g).unwrap().flatten(0, 3),
-            i.c.grad(&g).unwrap().flatten(0, 3),
-            i.d.grad(&g).unwrap(),
-            i.delta_bias.grad(&g).unwrap(),
-        ]
+        input_grads(&i, &g)
     }
 
     #[test]
