@@ -3,7 +3,7 @@
 //! input (128×512) and the `paper` preset's (480×4160, from JRDB-sized 3760×480 panoramas), per
 //! stage on one thread and end to end through the background loader with 1 and 2 workers.
 //!
-//! Run: `cargo bench -p omnitrack-data --bench clip_pipeline`.
+//! Run: `cargo bench -p data --bench clip_pipeline`.
 
 use std::sync::Arc;
 use std::time::Instant;

@@ -7,7 +7,7 @@
 //! candidate per object (jittered, score 0.05–1), so the TBD branch sees about twice as many
 //! outputs as objects before duplicate suppression. Output generation is not timed.
 //!
-//! Run: `cargo bench -p omnitrack-infer --bench association`.
+//! Run: `cargo bench -p infer --bench association`.
 
 use std::hint::black_box;
 use std::time::{Duration, Instant};

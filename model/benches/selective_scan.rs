@@ -2,8 +2,8 @@
 //! composed-tensor-op reference, with GFLOP/s and the peak heap growth of the backward pass.
 //!
 //! ```text
-//! cargo bench -p omnitrack-model --bench selective_scan                 # small and paper S4
-//! cargo bench -p omnitrack-model --bench selective_scan -- --shape 1,4,128,16,256 --iters 20
+//! cargo bench -p model --bench selective_scan                 # small and paper S4
+//! cargo bench -p model --bench selective_scan -- --shape 1,4,128,16,256 --iters 20
 //! ```
 //!
 //! The composed reference runs only where it fits in memory (its autodiff graph keeps every

@@ -10,7 +10,7 @@
 #                        removed when everything passes); its set_* entries are replaced
 #   CROSSCHECK_KEEP=1    keep the work folder even when everything passes
 #   CROSSCHECK_MOT17_SHARE  share of MOT17-style sets, run with --preproc mot17 (default 0.3)
-#   EVAL_BIN             eval binary to test (default: cargo build --release --locked -p omnitrack-eval)
+#   EVAL_BIN             eval binary to test (default: cargo build --release --locked -p eval)
 # Prints one MISMATCH block per failing set and ends with "N passed, M failed"; exit 0 only if all pass.
 set -euo pipefail
 

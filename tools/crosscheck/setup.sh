@@ -32,15 +32,15 @@ setup_venv() {
     echo "$pins" >"$stamp"
 }
 
-# Prints the path of the eval binary: $EVAL_BIN, or a fresh release build of omnitrack-eval.
+# Prints the path of the eval binary: $EVAL_BIN, or a fresh release build of eval.
 eval_binary() {
     if [ -n "${EVAL_BIN:-}" ]; then
         [ -x "$EVAL_BIN" ] || die "EVAL_BIN=$EVAL_BIN is not an executable"
         echo "$EVAL_BIN"
         return
     fi
-    (cd "$ROOT" && cargo build --release --locked -q -p omnitrack-eval >&2) ||
-        die "cargo build of omnitrack-eval failed"
+    (cd "$ROOT" && cargo build --release --locked -q -p eval >&2) ||
+        die "cargo build of eval failed"
     echo "${CARGO_TARGET_DIR:-$ROOT/target}/release/eval"
 }
 
