@@ -48,6 +48,76 @@ pub enum InferError {
     /// The assignment solver rejected a cost matrix.
     #[error("assignment failed: {0}")]
     Assignment(String),
+    /// The network could not be loaded or run.
+    #[error("{path}: {message}")]
+    Network {
+        /// The checkpoint (or file in it) concerned.
+        path: std::path::PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+    /// A frame model failed in a way that is not tied to a file.
+    #[error("frame model: {0}")]
+    Model(String),
+    /// A data set could not be read (the message names the file, and the line where one
+    /// applies). Kept as text so that the error stays `Clone` and comparable.
+    #[error("{0}")]
+    Data(String),
+    /// A file or folder could not be created, written or listed.
+    #[error("{}: {message}", path.display())]
+    Io {
+        /// The file or folder.
+        path: std::path::PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+    /// A frame's image does not fit its sequence.
+    #[error("sequence {sequence}, frame {frame}: {message}")]
+    Frame {
+        /// Sequence name.
+        sequence: String,
+        /// Frame number as the data set writes it.
+        frame: u32,
+        /// What is wrong.
+        message: String,
+    },
+    /// A `--checkpoint` path that is not a run folder or a checkpoint folder.
+    #[error("{}: {message}", path.display())]
+    Checkpoint {
+        /// The path given.
+        path: std::path::PathBuf,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// No checkpoint was given and none was found.
+    #[error(
+        "no trained checkpoint: no run under {} has checkpoint/state.json and {} does not exist; \
+         train one first with `cargo run --release -p train`",
+        runs.display(),
+        shipped.display()
+    )]
+    NoCheckpoint {
+        /// The runs folder that was searched.
+        runs: std::path::PathBuf,
+        /// The shipped checkpoint that was looked for.
+        shipped: std::path::PathBuf,
+    },
+}
+
+impl From<omnitrack_data::DataError> for InferError {
+    fn from(e: omnitrack_data::DataError) -> Self {
+        Self::Data(e.to_string())
+    }
+}
+
+impl InferError {
+    /// An I/O error on `path`.
+    pub fn io(path: impl Into<std::path::PathBuf>, e: &std::io::Error) -> Self {
+        Self::Io {
+            path: path.into(),
+            message: e.to_string(),
+        }
+    }
 }
 
 /// `Result` with [`InferError`].

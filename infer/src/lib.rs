@@ -9,7 +9,10 @@
 //! ([`kalman`]), outputs tracks with boxes wrapped into `[0, W)`, and hands back the live
 //! tracklets that seed the next frame's FlexiTrack instances.
 //!
-//! Nothing here runs the network: the crate is tested on scripted decoder outputs.
+//! The [`pipeline`] drives it with a [`FrameModel`] (the network through [`network`], or a
+//! scripted stand-in in tests) over whole data sets, [`writer`] writes MOTChallenge or JRDB
+//! result files, [`visualize`] draws the tracks, and [`run_dir`] finds the checkpoint; the
+//! `infer` binary ties them together.
 
 #![warn(missing_docs)]
 
@@ -21,16 +24,26 @@ pub mod e2e;
 mod ensemble;
 pub mod error;
 pub mod kalman;
+pub mod network;
+pub mod pipeline;
+pub mod run_dir;
 mod spatial;
 pub mod tbd;
 pub mod tracklet;
 pub mod tracklet_manager;
+pub mod visualize;
+pub mod writer;
 
 pub use branch_controller::{Branch, BranchController, ControllerConfig, Mode, SceneState};
 pub use decoder::{DecoderOutput, FrameOutputs, OutputRef, OutputSource};
 pub use e2e::E2eConfig;
 pub use error::{InferError, Result};
 pub use kalman::{KalmanBox, KalmanConfig};
+pub use pipeline::{
+    FrameEvent, FrameModel, GroundTruthModel, Observer, TrackedSequence, track_dataset,
+    track_sequence,
+};
+pub use run_dir::{CheckpointOrigin, ResolvedCheckpoint, resolve_checkpoint};
 pub use tbd::TbdConfig;
 pub use tracklet::{LifecycleConfig, Observation, TrackState, Tracklet};
 pub use tracklet_manager::{

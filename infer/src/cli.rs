@@ -1,0 +1,86 @@
+//! Command-line arguments of `infer`.
+
+use std::path::PathBuf;
+
+use clap::Parser;
+use omnitrack_data::dataset::Format;
+use omnitrack_infer::Mode;
+
+/// Tracks every sequence of a panoramic data set with a trained OmniTrack++ network and writes
+/// one `<seq>.txt` result file per sequence; when the data set has ground truth, prints the
+/// HOTA, CLEAR, Identity and OSPA metrics and writes them to `<out>/metrics.json`.
+///
+/// With no arguments: the newest training run's checkpoint (else the shipped one) on the
+/// synthetic test split.
+#[derive(Debug, Parser)]
+#[command(name = "infer", version)]
+pub struct Cli {
+    /// Checkpoint to run: a training run folder (holding `checkpoint/state.json`) or a
+    /// checkpoint folder (holding `state.json`). Default: the newest run under `runs/` that has
+    /// a checkpoint, else the shipped `checkpoints/small-synth/`.
+    #[arg(long, value_name = "RUN_DIR")]
+    pub checkpoint: Option<PathBuf>,
+
+    /// Data-set root: sequence folders in the MOTChallenge layout (`<seq>/seqinfo.ini`,
+    /// `<seq>/img1/`, optional `<seq>/gt/gt.txt`) or a JRDB root (`images/image_stitched/`,
+    /// optional `labels/labels_2d_stitched/`). Default: the synthetic test split, generated
+    /// into `<out>/synth-test/`.
+    #[arg(long, value_name = "DIR")]
+    pub input: Option<PathBuf>,
+
+    /// Layout of `--input` and of the result files: `mot` (MOTChallenge text) or `jrdb` (the
+    /// KITTI-like JRDB submission format). Default: detected from `--input` (JRDB when it has
+    /// `labels/labels_2d_stitched/` or `images/image_stitched/`).
+    #[arg(long, value_name = "mot|jrdb")]
+    pub format: Option<Format>,
+
+    /// Folder for the result files, `metrics.json`, the visualisation and the generated
+    /// synthetic data. Default: a new `runs/infer-<unix time>/`.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+
+    /// Tracklet Management mode: `e2e` (end-to-end branch only), `tbd` (tracking by
+    /// detection only), `ensemble` (both, fused) or `auto` (the branch controller chooses per
+    /// frame from the scene).
+    #[arg(long, value_name = "e2e|tbd|ensemble|auto", default_value = "auto")]
+    pub mode: Mode,
+
+    /// Also write every frame with its tracks drawn (box, id, recent trajectory) as
+    /// `<out>/vis/<seq>/<frame:06>.png`.
+    #[arg(long)]
+    pub visualize: bool,
+
+    /// Track only these sequences (comma-separated names). Default: all of them.
+    #[arg(long, value_name = "A,B", value_delimiter = ',')]
+    pub seqs: Vec<String>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn arguments_parse_with_defaults() {
+        Cli::command().debug_assert();
+        let cli = Cli::try_parse_from(["infer"]).unwrap();
+        assert_eq!(cli.mode, Mode::Auto);
+        assert!(cli.input.is_none() && cli.format.is_none() && !cli.visualize);
+        let cli = Cli::try_parse_from([
+            "infer",
+            "--mode",
+            "tbd",
+            "--format",
+            "jrdb",
+            "--seqs",
+            "a,b",
+            "--visualize",
+        ])
+        .unwrap();
+        assert_eq!(cli.mode, Mode::Tbd);
+        assert_eq!(cli.format, Some(Format::Jrdb));
+        assert_eq!(cli.seqs, ["a", "b"]);
+        assert!(Cli::try_parse_from(["infer", "--mode", "fast"]).is_err());
+        assert!(Cli::try_parse_from(["infer", "--format", "kitti"]).is_err());
+    }
+}

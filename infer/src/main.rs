@@ -1,0 +1,296 @@
+//! `infer`: tracks a panoramic data set with a trained OmniTrack++ network, writes the result
+//! files, evaluates them when ground truth is present, and optionally draws the tracks.
+//!
+//! Checks run cheapest first — the input data set, then the checkpoint, then loading the
+//! network — so a mistyped path fails before any slow work.
+
+mod cli;
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::Parser;
+use indicatif::{ProgressBar, ProgressStyle};
+use omnitrack_data::dataset::{self, Format, ReadOptions};
+use omnitrack_data::sequence::Sequence;
+use omnitrack_data::synth::{self, SynthConfig, SynthSequence, SynthSplit};
+use omnitrack_infer::pipeline::FrameEvent;
+use omnitrack_infer::run_dir::{self, RUNS_DIR, SHIPPED_CHECKPOINT};
+use omnitrack_infer::{FrameModel, ManagerConfig, Mode, network, track_dataset, visualize, writer};
+
+use crate::cli::Cli;
+
+/// Sub-folder of the output folder that receives the generated synthetic test split.
+const SYNTH_DIR: &str = "synth-test";
+
+fn main() -> ExitCode {
+    match run(&Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// A data set to track: its root, layout and the selected sequences.
+#[derive(Debug)]
+struct Input {
+    root: PathBuf,
+    format: Format,
+    sequences: Vec<Sequence>,
+}
+
+fn run(cli: &Cli) -> Result<()> {
+    let given = cli
+        .input
+        .as_deref()
+        .map(|root| read_input(root, cli.format, &cli.seqs))
+        .transpose()?;
+    if given.is_none() && cli.format == Some(Format::Jrdb) {
+        bail!(
+            "--format jrdb needs --input: the synthetic test split is in the MOTChallenge layout"
+        );
+    }
+    let runs = Path::new(RUNS_DIR);
+    let checkpoint = run_dir::resolve_checkpoint(
+        cli.checkpoint.as_deref(),
+        runs,
+        Path::new(SHIPPED_CHECKPOINT),
+    )?;
+    let mut model = network::load(&checkpoint.path)?;
+    let out = cli
+        .out
+        .clone()
+        .unwrap_or_else(|| run_dir::default_out_dir(runs));
+    std::fs::create_dir_all(&out).with_context(|| format!("{}: cannot create", out.display()))?;
+    let input = match given {
+        Some(input) => input,
+        None => synthetic_input(&out.join(SYNTH_DIR), &cli.seqs)?,
+    };
+    eprintln!(
+        "checkpoint {} ({}), mode {}, {} sequence(s) from {}",
+        checkpoint.path.display(),
+        checkpoint.origin,
+        cli.mode,
+        input.sequences.len(),
+        input.root.display()
+    );
+    track_and_report(&input, model.as_mut(), cli.mode, cli.visualize, &out)
+}
+
+/// Tracks `input` with `model`, writes the result files (and, with `visualize`, the drawn
+/// frames) under `out`, and evaluates them when there is ground truth.
+fn track_and_report(
+    input: &Input,
+    model: &mut dyn FrameModel,
+    mode: Mode,
+    visualize: bool,
+    out: &Path,
+) -> Result<()> {
+    let started = Instant::now();
+    let bar = progress_bar(frame_count(&input.sequences));
+    let mut observe = |e: &FrameEvent<'_>| -> omnitrack_infer::Result<()> {
+        if e.index == 0 {
+            bar.set_message(e.sequence.name.clone());
+        }
+        bar.inc(1);
+        if visualize {
+            visualize::write_event(out, e)?;
+        }
+        Ok(())
+    };
+    let config = ManagerConfig::default();
+    let sequences = &input.sequences;
+    let written = track_dataset(
+        model,
+        sequences,
+        &config,
+        mode,
+        out,
+        input.format,
+        &mut observe,
+    )?;
+    bar.finish_and_clear();
+    let secs = started.elapsed().as_secs_f64();
+    let frames: usize = written.iter().map(|w| w.frames).sum();
+    println!(
+        "tracked {frames} frames of {} sequence(s) in {secs:.1} s ({:.2} frames/s); results in {}",
+        written.len(),
+        frames as f64 / secs.max(1e-9),
+        out.display()
+    );
+    evaluate(input, out)
+}
+
+/// Reads the sequences of the data-set root `root` (only `seqs` when not empty).
+fn read_input(root: &Path, format: Option<Format>, seqs: &[String]) -> Result<Input> {
+    if !root.is_dir() {
+        bail!("{}: input folder not found", root.display());
+    }
+    let format = format.unwrap_or_else(|| dataset::split::detect_format(root));
+    let options = ReadOptions {
+        require_labels: false,
+        ..ReadOptions::default()
+    };
+    let all = dataset::split::sequence_names(root, format, &options)?;
+    if let Some(unknown) = seqs.iter().find(|s| !all.contains(s)) {
+        bail!(
+            "{}: no sequence `{unknown}` (found: {})",
+            root.display(),
+            all.join(", ")
+        );
+    }
+    let names = if seqs.is_empty() { all } else { seqs.to_vec() };
+    let sequences = names
+        .iter()
+        .map(|name| {
+            let mut sequence =
+                dataset::split::read_sequence(root, name, format, &options)?.sequence;
+            sequence.validate(&root.join(name))?;
+            // Result files are named after the folder, as the evaluators look them up.
+            sequence.name.clone_from(name);
+            Ok(sequence)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok(Input {
+        root: root.to_path_buf(),
+        format,
+        sequences,
+    })
+}
+
+/// Generates the default synthetic test split into `dir` (MOTChallenge layout) and reads it.
+fn synthetic_input(dir: &Path, seqs: &[String]) -> Result<Input> {
+    let config = SynthConfig::default();
+    let count = synth::DEFAULT_TEST_SEQUENCES;
+    let bar = progress_bar(config.frames as u64 * u64::from(count));
+    for index in 0..count {
+        let seq = SynthSequence::for_split(&config, synth::DEFAULT_SEED, SynthSplit::Test, index)?;
+        bar.set_message(format!("generating {}", seq.name()));
+        let done = bar.position();
+        seq.write_mot(&dir.join(seq.name()), &|n| {
+            bar.set_position(done + n as u64)
+        })?;
+    }
+    bar.finish_and_clear();
+    read_input(dir, Some(Format::Mot), seqs)
+}
+
+/// A progress bar over `frames` frames showing the rate in frames/s (hidden when stderr is not
+/// a terminal).
+fn progress_bar(frames: u64) -> ProgressBar {
+    let bar = ProgressBar::new(frames);
+    let template = "{msg} [{bar:30}] {pos}/{len} frames, {per_sec}, ETA {eta}";
+    if let Ok(style) = ProgressStyle::with_template(template) {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar
+}
+
+fn frame_count(sequences: &[Sequence]) -> u64 {
+    sequences.iter().map(|s| s.len() as u64).sum()
+}
+
+/// When every sequence has ground truth, prints the metrics table and writes
+/// `<out>/metrics.json`.
+fn evaluate(input: &Input, out: &Path) -> Result<()> {
+    if !input
+        .sequences
+        .iter()
+        .all(|s| has_ground_truth(input, &s.name))
+    {
+        println!("no ground truth: not evaluated");
+        return Ok(());
+    }
+    let options = omnitrack_eval::Options {
+        format: match input.format {
+            Format::Mot => omnitrack_eval::Format::Mot,
+            Format::Jrdb => omnitrack_eval::Format::Jrdb,
+        },
+        preproc: None,
+        seqs: input.sequences.iter().map(|s| s.name.clone()).collect(),
+        threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+    };
+    let evaluation = omnitrack_eval::evaluate_dirs(&input.root, out, &options)?;
+    println!("{}", evaluation.table());
+    let path = out.join("metrics.json");
+    writer::write_atomic(&path, evaluation.to_json().as_bytes())?;
+    println!("metrics written to {}", path.display());
+    Ok(())
+}
+
+/// Whether sequence `name` of the input has a ground-truth file.
+fn has_ground_truth(input: &Input, name: &str) -> bool {
+    match input.format {
+        Format::Mot => input.root.join(name).join("gt").join("gt.txt").is_file(),
+        Format::Jrdb => dataset::jrdb::label_path(&input.root, name).is_file(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use omnitrack_infer::GroundTruthModel;
+
+    /// A data-set root with one small synthetic sequence; returns its name.
+    fn dataset(root: &Path) -> String {
+        let config = SynthConfig {
+            width: 256,
+            height: 64,
+            frames: 10,
+            ..SynthConfig::default()
+        };
+        let seq =
+            SynthSequence::for_split(&config, synth::DEFAULT_SEED, SynthSplit::Test, 0).unwrap();
+        seq.write_mot(&root.join(seq.name()), &|_| {}).unwrap();
+        seq.name().to_string()
+    }
+
+    #[test]
+    fn tracks_evaluates_and_draws_a_data_set() {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path().join("data");
+        let name = dataset(&root);
+        let input = read_input(&root, None, &[]).unwrap();
+        assert_eq!(input.format, Format::Mot);
+        let mut model = GroundTruthModel::new(&input.sequences, 0.03);
+        let out = dir.path().join("out");
+        track_and_report(&input, &mut model, Mode::Auto, true, &out).unwrap();
+        assert!(out.join(format!("{name}.txt")).is_file());
+        let metrics = std::fs::read_to_string(out.join("metrics.json")).unwrap();
+        assert!(metrics.contains("\"COMBINED\"") && metrics.contains("\"HOTA\""));
+        let frames = std::fs::read_dir(out.join("vis").join(&name))
+            .unwrap()
+            .count();
+        assert_eq!(frames, 10);
+        assert!(visualize::frame_path(&out, &name, 1).is_file());
+    }
+
+    #[test]
+    fn without_ground_truth_nothing_is_evaluated() {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path().join("data");
+        let name = dataset(&root);
+        std::fs::remove_file(root.join(&name).join("gt").join("gt.txt")).unwrap();
+        let input = read_input(&root, Some(Format::Mot), std::slice::from_ref(&name)).unwrap();
+        assert_eq!(input.sequences[0].annotation_count(), 0);
+        let mut model = GroundTruthModel::new(&input.sequences, 0.0);
+        let out = dir.path().join("out");
+        track_and_report(&input, &mut model, Mode::Tbd, false, &out).unwrap();
+        assert!(out.join(format!("{name}.txt")).is_file());
+        assert!(!out.join("metrics.json").exists());
+        assert!(!out.join("vis").exists());
+    }
+
+    #[test]
+    fn unknown_sequences_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let name = dataset(dir.path());
+        let err = read_input(dir.path(), None, &["other".into()]).unwrap_err();
+        let msg = format!("{err:#}");
+        assert!(msg.contains("other") && msg.contains(&name), "{msg}");
+    }
+}

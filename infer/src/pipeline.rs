@@ -1,0 +1,414 @@
+//! The tracking pipeline: a [`FrameModel`] (the network, or any scripted stand-in) gives each
+//! frame's decoder outputs, the [`TrackletManager`] turns them into tracks, and the tracks of a
+//! sequence become MOTChallenge result rows — for one sequence ([`track_sequence`]) or a whole
+//! data set written to `<out>/<seq>.txt` ([`track_dataset`]).
+//!
+//! Nothing here prints: progress and visualisation go through the per-frame observer, so the
+//! training crate's validation can use the same code.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use image::RgbImage;
+use omnitrack_data::BBox;
+use omnitrack_data::dataset::Format;
+use omnitrack_data::mot::ResultRow;
+use omnitrack_data::sequence::{Annotation, Frame, Sequence};
+
+use crate::branch_controller::Mode;
+use crate::decoder::{DecoderOutput, FrameOutputs};
+use crate::error::{InferError, Result};
+use crate::tracklet::Tracklet;
+use crate::tracklet_manager::{FrameResult, LiveTracklet, ManagerConfig, TrackletManager};
+use crate::writer;
+
+/// What drives the Tracklet Management frame by frame: the network's adapter implements it.
+pub trait FrameModel {
+    /// Prepares for a new sequence of `width × height` images (clears any temporal state).
+    fn begin_sequence(&mut self, width: u32, height: u32) -> Result<()>;
+
+    /// The decoder outputs of the next frame: boxes in `image`'s pixel coordinates,
+    /// `track_outputs` one per entry of `live`, in order, and `candidates` for new objects.
+    fn step(&mut self, image: &RgbImage, live: &[LiveTracklet<'_>]) -> Result<FrameOutputs>;
+
+    /// Length of every output embedding.
+    fn embedding_dim(&self) -> usize;
+}
+
+/// What the observer sees after each frame.
+#[derive(Debug, Clone, Copy)]
+pub struct FrameEvent<'a> {
+    /// The sequence being tracked.
+    pub sequence: &'a Sequence,
+    /// Position of the frame within the sequence (0-based).
+    pub index: usize,
+    /// The frame.
+    pub frame: &'a Frame,
+    /// Its pixels.
+    pub image: &'a RgbImage,
+    /// What the Tracklet Management produced for it.
+    pub result: &'a FrameResult,
+    /// The tracklets alive after the frame (their histories give the trajectories).
+    pub tracklets: &'a [Tracklet],
+}
+
+/// Called after every frame; an error stops the run.
+pub type Observer<'o> = dyn FnMut(&FrameEvent<'_>) -> Result<()> + 'o;
+
+/// What [`track_dataset`] wrote for one sequence.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrackedSequence {
+    /// Sequence name.
+    pub name: String,
+    /// Frames processed.
+    pub frames: usize,
+    /// Result rows written.
+    pub rows: usize,
+    /// The result file.
+    pub path: PathBuf,
+}
+
+/// Tracks one sequence from a fresh Tracklet Management (identities restart at 1) and returns
+/// its result rows, with the sequence's frame numbers and boxes wrapped into `[0, W)`. The
+/// embedding length of `config` is taken from the model.
+pub fn track_sequence(
+    model: &mut dyn FrameModel,
+    sequence: &Sequence,
+    config: &ManagerConfig,
+    mode: Mode,
+    observer: &mut Observer<'_>,
+) -> Result<Vec<ResultRow>> {
+    let config = ManagerConfig {
+        embedding_dim: model.embedding_dim(),
+        ..*config
+    };
+    let mut manager = TrackletManager::new(config, mode, f64::from(sequence.width))?;
+    model.begin_sequence(sequence.width, sequence.height)?;
+    let mut rows = Vec::new();
+    for (index, frame) in sequence.frames.iter().enumerate() {
+        let image = load_frame(sequence, frame)?;
+        let outputs = model.step(&image, &manager.live_tracklets())?;
+        let result = manager.step(outputs)?;
+        rows.extend(result.tracks.iter().map(|t| ResultRow {
+            frame: frame.number,
+            id: i64::try_from(t.id).unwrap_or(i64::MAX),
+            bbox: t.bbox,
+            conf: t.score,
+        }));
+        observer(&FrameEvent {
+            sequence,
+            index,
+            frame,
+            image: &image,
+            result: &result,
+            tracklets: manager.tracklets(),
+        })?;
+    }
+    Ok(rows)
+}
+
+/// Tracks every sequence in turn and writes `<out_dir>/<seq>.txt` in `format` as each one
+/// finishes (atomically: an interrupted run leaves only complete files).
+pub fn track_dataset(
+    model: &mut dyn FrameModel,
+    sequences: &[Sequence],
+    config: &ManagerConfig,
+    mode: Mode,
+    out_dir: &Path,
+    format: Format,
+    observer: &mut Observer<'_>,
+) -> Result<Vec<TrackedSequence>> {
+    sequences
+        .iter()
+        .map(|sequence| {
+            let rows = track_sequence(model, sequence, config, mode, observer)?;
+            let path = writer::write_sequence(out_dir, &sequence.name, &rows, format)?;
+            Ok(TrackedSequence {
+                name: sequence.name.clone(),
+                frames: sequence.len(),
+                rows: rows.len(),
+                path,
+            })
+        })
+        .collect()
+}
+
+/// A [`FrameModel`] that answers with the ground truth of the sequences it was given, in
+/// order (each [`begin_sequence`](FrameModel::begin_sequence) moves to the next one): the
+/// Tracklet Management's result with perfect detections, an upper bound for the network.
+///
+/// Candidates are every annotated box, shifted by up to `jitter` times its size. Each live
+/// tracklet follows one annotated identity, as a FlexiTrack instance carries its identity:
+/// the one its anchor overlapped most when it was first seen; its output is that identity's
+/// box, or its anchor with a low score while the identity is absent (or when it found none).
+/// Scores are 0.9; embeddings are two zeros.
+#[derive(Debug, Clone)]
+pub struct GroundTruthModel {
+    truth: Vec<Vec<Vec<Annotation>>>,
+    jitter: f64,
+    sequence: Option<usize>,
+    frame: usize,
+    width: f64,
+    seed: u64,
+    follows: HashMap<u64, u64>,
+}
+
+/// Overlap with the anchor below which a live tracklet counts as unobserved.
+const FOLLOW_IOU: f64 = 0.3;
+/// Score of the output of an unobserved tracklet.
+const MISS_SCORE: f64 = 0.05;
+
+impl GroundTruthModel {
+    /// A model answering for `sequences`, in order, with boxes jittered by `jitter` (a
+    /// fraction of the box size).
+    pub fn new(sequences: &[Sequence], jitter: f64) -> Self {
+        let truth = sequences
+            .iter()
+            .map(|s| s.frames.iter().map(|f| f.annotations.clone()).collect())
+            .collect();
+        Self {
+            truth,
+            jitter,
+            sequence: None,
+            frame: 0,
+            width: 1.0,
+            seed: 0,
+            follows: HashMap::new(),
+        }
+    }
+
+    /// Uniform in `[-1, 1)`, from a 64-bit linear congruential generator (Knuth's MMIX
+    /// constants) so that runs repeat exactly.
+    fn uniform(&mut self) -> f64 {
+        self.seed = self
+            .seed
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        (self.seed >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+    }
+
+    fn output(&mut self, b: BBox) -> DecoderOutput {
+        let (dx, dy) = (
+            self.jitter * b.w * self.uniform(),
+            self.jitter * b.h * self.uniform(),
+        );
+        DecoderOutput::new(BBox::new(b.x + dx, b.y + dy, b.w, b.h), 0.9, vec![0.0; 2])
+    }
+
+    /// The output of `live`: the annotation of the identity it follows, which is the one its
+    /// anchor overlapped most when it was first seen.
+    fn follow(&mut self, live: &LiveTracklet<'_>, truth: &[Annotation]) -> DecoderOutput {
+        let width = self.width;
+        let target = match self.follows.get(&live.id) {
+            Some(id) => truth.iter().find(|a| a.id == *id),
+            None => truth
+                .iter()
+                .map(|a| (a.bbox.wrap_iou(&live.anchor, width), a))
+                .filter(|(iou, _)| *iou > FOLLOW_IOU)
+                .max_by(|a, b| a.0.total_cmp(&b.0))
+                .map(|(_, a)| a),
+        };
+        match target {
+            Some(a) => {
+                self.follows.insert(live.id, a.id);
+                self.output(a.bbox)
+            }
+            None => DecoderOutput::new(live.anchor, MISS_SCORE, vec![0.0; 2]),
+        }
+    }
+}
+
+impl FrameModel for GroundTruthModel {
+    fn begin_sequence(&mut self, width: u32, _height: u32) -> Result<()> {
+        let next = self.sequence.map_or(0, |s| s + 1);
+        if next >= self.truth.len() {
+            return Err(InferError::Model(
+                "ground truth: more sequences than it was given".into(),
+            ));
+        }
+        self.sequence = Some(next);
+        self.frame = 0;
+        self.width = f64::from(width);
+        // Every sequence starts from the same seed, so a run repeats exactly.
+        self.seed = 0;
+        self.follows.clear();
+        Ok(())
+    }
+
+    fn step(&mut self, _image: &RgbImage, live: &[LiveTracklet<'_>]) -> Result<FrameOutputs> {
+        let frames = self.sequence.and_then(|s| self.truth.get(s));
+        let Some(truth) = frames.and_then(|f| f.get(self.frame)).cloned() else {
+            return Err(InferError::Model(
+                "ground truth: more frames than the sequence has".into(),
+            ));
+        };
+        self.frame += 1;
+        let track_outputs = live.iter().map(|l| self.follow(l, &truth)).collect();
+        let candidates = truth.iter().map(|a| self.output(a.bbox)).collect();
+        Ok(FrameOutputs::new(track_outputs, candidates))
+    }
+
+    fn embedding_dim(&self) -> usize {
+        2
+    }
+}
+
+/// The frame's pixels, which must have the sequence's size (the boxes are in its pixels).
+fn load_frame(sequence: &Sequence, frame: &Frame) -> Result<RgbImage> {
+    let image = frame.image.load()?;
+    if image.dimensions() == (sequence.width, sequence.height) {
+        return Ok(image);
+    }
+    let origin = frame
+        .image
+        .path()
+        .map_or_else(String::new, |p| format!(" ({})", p.display()));
+    Err(InferError::Frame {
+        sequence: sequence.name.clone(),
+        frame: frame.number,
+        message: format!(
+            "image{origin} is {}x{}, the sequence is {}x{}",
+            image.width(),
+            image.height(),
+            sequence.width,
+            sequence.height
+        ),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use omnitrack_data::sequence::ImageSource;
+    use omnitrack_data::synth::{self, SynthConfig, SynthSequence, SynthSplit};
+    use omnitrack_eval::{Format as EvalFormat, Options, evaluate_dirs};
+    use std::sync::Arc;
+
+    fn config() -> SynthConfig {
+        SynthConfig {
+            width: 256,
+            height: 64,
+            frames: 40,
+            ..SynthConfig::default()
+        }
+    }
+
+    fn synthetic() -> Vec<Sequence> {
+        synth::synth_split(&config(), synth::DEFAULT_SEED, SynthSplit::Test, 1).unwrap()
+    }
+
+    fn no_observer() -> impl FnMut(&FrameEvent<'_>) -> Result<()> {
+        |_| Ok(())
+    }
+
+    #[test]
+    fn oracle_tracks_keep_their_identities() {
+        let sequence = &synthetic()[0];
+        let mut model = GroundTruthModel::new(std::slice::from_ref(sequence), 0.03);
+        let rows = track_sequence(
+            &mut model,
+            sequence,
+            &ManagerConfig::default(),
+            Mode::Auto,
+            &mut no_observer(),
+        )
+        .unwrap();
+        assert!(!rows.is_empty());
+        // Each ground-truth identity is matched (IoU > 0.5) to one output identity nearly always.
+        let mut votes: HashMap<u64, HashMap<i64, usize>> = HashMap::new();
+        for frame in &sequence.frames {
+            for a in &frame.annotations {
+                let hit = rows
+                    .iter()
+                    .filter(|r| r.frame == frame.number)
+                    .find(|r| r.bbox.wrap_iou(&a.bbox, 256.0) > 0.5);
+                if let Some(r) = hit {
+                    *votes.entry(a.id).or_default().entry(r.id).or_default() += 1;
+                }
+            }
+        }
+        assert!(!votes.is_empty());
+        for (gt, ids) in &votes {
+            let total: usize = ids.values().sum();
+            let main = ids.values().max().copied().unwrap_or(0);
+            assert!(main * 10 >= total * 9, "gt {gt} split over {ids:?}");
+        }
+        // Boxes come back wrapped and frame numbers are the sequence's.
+        assert!(rows.iter().all(|r| (0.0..256.0).contains(&r.bbox.x)));
+        assert!(rows.iter().all(|r| (1..=40).contains(&r.frame)));
+    }
+
+    #[test]
+    fn dataset_files_evaluate_well_in_every_mode() {
+        let dir = tempfile::tempdir().unwrap();
+        let gt_root = dir.path().join("gt");
+        let seq =
+            SynthSequence::for_split(&config(), synth::DEFAULT_SEED, SynthSplit::Test, 0).unwrap();
+        seq.write_mot(&gt_root.join(seq.name()), &|_| {}).unwrap();
+        let sequences = synthetic();
+        for mode in [Mode::E2e, Mode::Tbd, Mode::Ensemble, Mode::Auto] {
+            let out = dir.path().join(mode.to_string());
+            let mut model = GroundTruthModel::new(&sequences, 0.03);
+            let mut frames = 0;
+            let mut count = |_: &FrameEvent<'_>| -> Result<()> {
+                frames += 1;
+                Ok(())
+            };
+            let written = track_dataset(
+                &mut model,
+                &sequences,
+                &ManagerConfig::default(),
+                mode,
+                &out,
+                Format::Mot,
+                &mut count,
+            )
+            .unwrap();
+            assert_eq!(frames, 40);
+            assert_eq!(written.len(), 1);
+            assert!(written[0].path.is_file());
+            let opts = Options {
+                format: EvalFormat::Mot,
+                preproc: None,
+                seqs: vec![],
+                threads: 1,
+            };
+            let eval = evaluate_dirs(&gt_root, &out, &opts).unwrap();
+            let hota = eval.combined.summary().hota;
+            assert!(hota > 0.7, "{mode}: HOTA {hota}");
+        }
+    }
+
+    #[test]
+    fn a_second_sequence_restarts_identities() {
+        let sequence = &synthetic()[0];
+        let mut model = GroundTruthModel::new(&[sequence.clone(), sequence.clone()], 0.03);
+        let cfg = ManagerConfig::default();
+        let first = track_sequence(&mut model, sequence, &cfg, Mode::E2e, &mut no_observer());
+        let second = track_sequence(&mut model, sequence, &cfg, Mode::E2e, &mut no_observer());
+        assert_eq!(first.unwrap(), second.unwrap());
+        // The model was given two sequences: a third is an error, not a panic.
+        let third = track_sequence(&mut model, sequence, &cfg, Mode::E2e, &mut no_observer());
+        assert!(matches!(third, Err(InferError::Model(_))));
+    }
+
+    #[test]
+    fn observer_errors_and_bad_images_stop_the_run() {
+        let mut sequence = synthetic().remove(0);
+        let mut model = GroundTruthModel::new(&[sequence.clone(), sequence.clone()], 0.03);
+        let cfg = ManagerConfig::default();
+        let mut fail = |e: &FrameEvent<'_>| -> Result<()> {
+            if e.index == 3 {
+                Err(InferError::Data("stop".into()))
+            } else {
+                Ok(())
+            }
+        };
+        let err = track_sequence(&mut model, &sequence, &cfg, Mode::Tbd, &mut fail);
+        assert_eq!(err.unwrap_err(), InferError::Data("stop".into()));
+        sequence.frames[2].image = ImageSource::Memory(Arc::new(RgbImage::new(10, 10)));
+        let err = track_sequence(&mut model, &sequence, &cfg, Mode::Tbd, &mut no_observer());
+        let msg = err.unwrap_err().to_string();
+        assert!(msg.contains("frame 3") && msg.contains("10x10"), "{msg}");
+    }
+}

@@ -1,0 +1,244 @@
+//! Finding the checkpoint to run and the folder to write to.
+//!
+//! A checkpoint folder holds `state.json` (with the weights next to it); a training run folder
+//! holds one as `checkpoint/`. Without `--checkpoint` the newest run under `runs/` with a
+//! checkpoint is used, else the checkpoint shipped with the repository.
+
+use std::path::{Path, PathBuf};
+use std::time::{SystemTime, UNIX_EPOCH};
+
+use crate::error::{InferError, Result};
+
+/// Where training runs are written, relative to the working folder.
+pub const RUNS_DIR: &str = "runs";
+/// The checkpoint shipped with the repository, relative to the working folder.
+pub const SHIPPED_CHECKPOINT: &str = "checkpoints/small-synth";
+/// The file that marks a checkpoint folder.
+pub const STATE_FILE: &str = "state.json";
+/// The checkpoint folder inside a run folder.
+pub const CHECKPOINT_DIR: &str = "checkpoint";
+
+/// How the checkpoint was found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CheckpointOrigin {
+    /// Given on the command line.
+    Given,
+    /// The newest run under the runs folder.
+    LatestRun,
+    /// The checkpoint shipped with the repository.
+    Shipped,
+}
+
+impl std::fmt::Display for CheckpointOrigin {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Given => "given",
+            Self::LatestRun => "newest run",
+            Self::Shipped => "shipped",
+        })
+    }
+}
+
+/// A checkpoint folder (the one holding `state.json`) and how it was found.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ResolvedCheckpoint {
+    /// The checkpoint folder.
+    pub path: PathBuf,
+    /// How it was found.
+    pub origin: CheckpointOrigin,
+}
+
+/// The checkpoint to use: `given` (a run folder or a checkpoint folder), else the newest run
+/// under `runs` with a checkpoint, else `shipped`; an error when there is none.
+pub fn resolve_checkpoint(
+    given: Option<&Path>,
+    runs: &Path,
+    shipped: &Path,
+) -> Result<ResolvedCheckpoint> {
+    if let Some(path) = given {
+        return given_checkpoint(path).map(|path| ResolvedCheckpoint {
+            path,
+            origin: CheckpointOrigin::Given,
+        });
+    }
+    if let Some(path) = latest_run(runs)? {
+        return Ok(ResolvedCheckpoint {
+            path,
+            origin: CheckpointOrigin::LatestRun,
+        });
+    }
+    checkpoint_in(shipped)
+        .map(|path| ResolvedCheckpoint {
+            path,
+            origin: CheckpointOrigin::Shipped,
+        })
+        .ok_or_else(|| InferError::NoCheckpoint {
+            runs: runs.to_path_buf(),
+            shipped: shipped.to_path_buf(),
+        })
+}
+
+/// The checkpoint folder of `dir`: `dir/checkpoint` for a run folder, `dir` itself for a
+/// checkpoint folder.
+pub fn checkpoint_in(dir: &Path) -> Option<PathBuf> {
+    let inner = dir.join(CHECKPOINT_DIR);
+    if inner.join(STATE_FILE).is_file() {
+        Some(inner)
+    } else if dir.join(STATE_FILE).is_file() {
+        Some(dir.to_path_buf())
+    } else {
+        None
+    }
+}
+
+fn given_checkpoint(path: &Path) -> Result<PathBuf> {
+    let fail = |message: String| InferError::Checkpoint {
+        path: path.to_path_buf(),
+        message,
+    };
+    if !path.exists() {
+        return Err(fail("no such checkpoint or run folder".into()));
+    }
+    if !path.is_dir() {
+        return Err(fail(
+            "not a folder (expected a run or checkpoint folder)".into(),
+        ));
+    }
+    checkpoint_in(path).ok_or_else(|| {
+        fail(format!(
+            "neither a run folder ({CHECKPOINT_DIR}/{STATE_FILE}) nor a checkpoint folder \
+             ({STATE_FILE})"
+        ))
+    })
+}
+
+/// The checkpoint of the run under `runs` whose `state.json` was written last (ties: the last
+/// name); `None` when `runs` does not exist or has no checkpoint.
+fn latest_run(runs: &Path) -> Result<Option<PathBuf>> {
+    let entries = match std::fs::read_dir(runs) {
+        Ok(entries) => entries,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(InferError::io(runs, &e)),
+    };
+    let mut best: Option<(SystemTime, PathBuf)> = None;
+    for entry in entries {
+        let dir = entry.map_err(|e| InferError::io(runs, &e))?.path();
+        let state = dir.join(CHECKPOINT_DIR).join(STATE_FILE);
+        let Ok(modified) = state.metadata().and_then(|m| m.modified()) else {
+            continue; // not a run with a checkpoint
+        };
+        let candidate = (modified, dir.join(CHECKPOINT_DIR));
+        if best.as_ref().is_none_or(|b| candidate >= *b) {
+            best = Some(candidate);
+        }
+    }
+    Ok(best.map(|(_, path)| path))
+}
+
+/// A fresh output folder `runs/infer-<unix seconds>` (with `-2`, `-3`… if taken); not created.
+pub fn default_out_dir(runs: &Path) -> PathBuf {
+    let secs = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let base = runs.join(format!("infer-{secs}"));
+    if !base.exists() {
+        return base;
+    }
+    (2u32..)
+        .map(|n| runs.join(format!("infer-{secs}-{n}")))
+        .find(|p| !p.exists())
+        .unwrap_or(base)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn make_checkpoint(dir: &Path) {
+        std::fs::create_dir_all(dir).unwrap();
+        std::fs::write(dir.join(STATE_FILE), "{}").unwrap();
+    }
+
+    fn touch_later(path: &Path, secs: u64) {
+        let t = SystemTime::now() + std::time::Duration::from_secs(secs);
+        let f = std::fs::File::options().write(true).open(path).unwrap();
+        f.set_modified(t).unwrap();
+    }
+
+    #[test]
+    fn given_run_or_checkpoint_folder_is_resolved() {
+        let root = tempfile::tempdir().unwrap();
+        let run = root.path().join("run-a");
+        make_checkpoint(&run.join(CHECKPOINT_DIR));
+        let none = root.path().join("none");
+        let r = resolve_checkpoint(Some(&run), &none, &none).unwrap();
+        assert_eq!(r.path, run.join(CHECKPOINT_DIR));
+        assert_eq!(r.origin, CheckpointOrigin::Given);
+        let r = resolve_checkpoint(Some(&run.join(CHECKPOINT_DIR)), &none, &none).unwrap();
+        assert_eq!(r.path, run.join(CHECKPOINT_DIR));
+    }
+
+    #[test]
+    fn bad_given_paths_are_named() {
+        let root = tempfile::tempdir().unwrap();
+        let missing = root.path().join("missing");
+        let err = resolve_checkpoint(Some(&missing), root.path(), root.path()).unwrap_err();
+        assert!(err.to_string().contains("missing"), "{err}");
+        let empty = root.path().join("empty");
+        std::fs::create_dir(&empty).unwrap();
+        let err = resolve_checkpoint(Some(&empty), root.path(), root.path()).unwrap_err();
+        assert!(err.to_string().contains("empty") && err.to_string().contains(STATE_FILE));
+        let file = root.path().join("file.bin");
+        std::fs::write(&file, "x").unwrap();
+        assert!(resolve_checkpoint(Some(&file), root.path(), root.path()).is_err());
+    }
+
+    #[test]
+    fn newest_run_wins_then_shipped_then_error() {
+        let root = tempfile::tempdir().unwrap();
+        let runs = root.path().join("runs");
+        let shipped = root.path().join("checkpoints").join("small-synth");
+        let err = resolve_checkpoint(None, &runs, &shipped).unwrap_err();
+        assert!(
+            err.to_string().contains("cargo run --release -p train"),
+            "{err}"
+        );
+        make_checkpoint(&shipped);
+        let r = resolve_checkpoint(None, &runs, &shipped).unwrap();
+        assert_eq!(
+            (r.path.as_path(), r.origin),
+            (shipped.as_path(), CheckpointOrigin::Shipped)
+        );
+        // A run without a checkpoint does not count.
+        std::fs::create_dir_all(runs.join("empty-run")).unwrap();
+        assert_eq!(
+            resolve_checkpoint(None, &runs, &shipped).unwrap().path,
+            shipped
+        );
+        make_checkpoint(&runs.join("b").join(CHECKPOINT_DIR));
+        make_checkpoint(&runs.join("a").join(CHECKPOINT_DIR));
+        touch_later(&runs.join("a").join(CHECKPOINT_DIR).join(STATE_FILE), 60);
+        let r = resolve_checkpoint(None, &runs, &shipped).unwrap();
+        assert_eq!(r.path, runs.join("a").join(CHECKPOINT_DIR));
+        assert_eq!(r.origin, CheckpointOrigin::LatestRun);
+        assert_eq!(r.origin.to_string(), "newest run");
+    }
+
+    #[test]
+    fn default_out_dir_is_fresh() {
+        let root = tempfile::tempdir().unwrap();
+        let first = default_out_dir(root.path());
+        assert!(first.starts_with(root.path()));
+        assert!(
+            first
+                .file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with("infer-")
+        );
+        std::fs::create_dir_all(&first).unwrap();
+        let second = default_out_dir(root.path());
+        assert_ne!(first, second);
+        assert!(!second.exists());
+    }
+}

@@ -1,0 +1,138 @@
+//! Result files: MOTChallenge `<seq>.txt` (`frame,id,x,y,w,h,conf,-1,-1,-1`) or the KITTI-like
+//! JRDB submission format, written atomically so that an interrupted run never leaves a half
+//! file behind.
+
+use std::path::{Path, PathBuf};
+
+use omnitrack_data::dataset::Format;
+use omnitrack_data::jrdb::{self, TrackingRow};
+use omnitrack_data::mot::{self, ResultRow};
+
+use crate::error::{InferError, Result};
+
+/// The result rows as the text of a `<seq>.txt` file in `format`. JRDB rows are pedestrians
+/// (the class JRDB evaluates) with the frame numbers as given, which the JRDB reader keeps
+/// 0-based.
+pub fn format_rows(rows: &[ResultRow], format: Format) -> String {
+    match format {
+        Format::Mot => mot::format_results(rows),
+        Format::Jrdb => {
+            let rows: Vec<TrackingRow> = rows
+                .iter()
+                .map(|r| TrackingRow::pedestrian(r.frame, r.id, r.bbox, r.conf))
+                .collect();
+            jrdb::format_tracking(&rows)
+        }
+    }
+}
+
+/// The result file of sequence `name` under `out_dir`.
+pub fn result_path(out_dir: &Path, name: &str) -> PathBuf {
+    out_dir.join(format!("{name}.txt"))
+}
+
+/// Writes the results of sequence `name` to `<out_dir>/<name>.txt` atomically; returns the path.
+pub fn write_sequence(
+    out_dir: &Path,
+    name: &str,
+    rows: &[ResultRow],
+    format: Format,
+) -> Result<PathBuf> {
+    let path = result_path(out_dir, name);
+    write_atomic(&path, format_rows(rows, format).as_bytes())?;
+    Ok(path)
+}
+
+/// Writes `bytes` to `path` through a temporary file in the same folder and a rename, so that
+/// readers see either the old file or the complete new one. Parent folders are created.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty());
+    if let Some(dir) = dir {
+        std::fs::create_dir_all(dir).map_err(|e| InferError::io(dir, &e))?;
+    }
+    let tmp = temp_path(path)?;
+    let written = std::fs::write(&tmp, bytes).and_then(|()| std::fs::rename(&tmp, path));
+    written.map_err(|e| {
+        // Best effort: the temporary file is useless once the write failed.
+        let _ = std::fs::remove_file(&tmp);
+        InferError::io(path, &e)
+    })
+}
+
+/// `<path>.tmp` next to `path` (the rename stays within one file system).
+fn temp_path(path: &Path) -> Result<PathBuf> {
+    let name = path.file_name().ok_or_else(|| InferError::Io {
+        path: path.to_path_buf(),
+        message: "not a file path".into(),
+    })?;
+    let mut tmp = name.to_os_string();
+    tmp.push(".tmp");
+    Ok(path.with_file_name(tmp))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use omnitrack_data::BBox;
+
+    fn rows() -> Vec<ResultRow> {
+        vec![
+            ResultRow {
+                frame: 1,
+                id: 3,
+                bbox: BBox::new(10.0, 20.0, 30.0, 40.0),
+                conf: 0.9,
+            },
+            ResultRow {
+                frame: 2,
+                id: 4,
+                bbox: BBox::new(500.5, 1.0, 2.0, 3.0),
+                conf: 0.25,
+            },
+        ]
+    }
+
+    #[test]
+    fn mot_rows_read_back_identically() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = write_sequence(dir.path(), "seq-a", &rows(), Format::Mot).unwrap();
+        assert_eq!(path, dir.path().join("seq-a.txt"));
+        assert_eq!(mot::read_results(&path).unwrap(), rows());
+        // No temporary file is left behind.
+        let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+        assert_eq!(names.len(), 1);
+    }
+
+    #[test]
+    fn jrdb_rows_are_pedestrians_with_scores() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = write_sequence(dir.path(), "seq-b", &rows(), Format::Jrdb).unwrap();
+        let back = jrdb::read_tracking(&path).unwrap();
+        assert_eq!(back.len(), 2);
+        assert!(back.iter().all(TrackingRow::is_pedestrian));
+        assert_eq!((back[1].frame, back[1].id), (2, 4));
+        assert_eq!(back[1].bbox, BBox::new(500.5, 1.0, 2.0, 3.0));
+        assert!((back[1].score - 0.25).abs() < 1e-12);
+    }
+
+    #[test]
+    fn atomic_write_replaces_and_creates_folders() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("a").join("b").join("x.txt");
+        write_atomic(&path, b"old").unwrap();
+        write_atomic(&path, b"new").unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"new");
+        assert!(!dir.path().join("a").join("b").join("x.txt.tmp").exists());
+    }
+
+    #[test]
+    fn failed_write_names_the_file_and_leaves_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        // A folder where the file should go makes the rename fail.
+        let path = dir.path().join("taken");
+        std::fs::create_dir_all(path.join("inner")).unwrap();
+        let err = write_atomic(&path, b"x").unwrap_err();
+        assert!(err.to_string().contains("taken"), "{err}");
+        assert!(!dir.path().join("taken.tmp").exists());
+    }
+}
