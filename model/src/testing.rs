@@ -68,3 +68,24 @@ where
         "{result}"
     );
 }
+
+/// Adds N(0, std) noise to every trainable float parameter: a network one step past its
+/// initialisation, where zero-initialised heads no longer hide the layers before them from the
+/// gradient.
+pub fn jitter_params<B: Backend, M: Module<B>>(module: M, std: f64) -> M {
+    struct Jitter(f64);
+    impl<B: Backend> burn::module::ModuleMapper<B> for Jitter {
+        fn map_float<const D: usize>(&mut self, param: Param<Tensor<B, D>>) -> Param<Tensor<B, D>> {
+            let (id, tensor, mapper) = param.consume();
+            let grad = tensor.is_require_grad();
+            let noise = Tensor::random(
+                tensor.dims(),
+                burn::tensor::Distribution::Normal(0.0, self.0),
+                &tensor.device(),
+            );
+            let moved = (tensor + noise).detach().set_require_grad(grad);
+            Param::from_mapped_value(id, moved, mapper)
+        }
+    }
+    module.map(&mut Jitter(std))
+}
