@@ -1,14 +1,251 @@
-//! The OmniTrack++ network as a [`crate::pipeline::FrameModel`].
+//! The OmniTrack++ network as a [`FrameModel`]: each frame is prepared as in training (360°
+//! extension, resize, normalisation), the live tracklets become FlexiTrack instances through the
+//! ExpertTrack Memory, and the decoder's last layer gives the track outputs D^F and the
+//! new-object candidates D^L in source-image pixels.
 
+use std::fs;
 use std::path::Path;
 
-use crate::error::InferError;
-use crate::pipeline::FrameModel;
+use burn::module::Module;
+use burn::prelude::*;
+use burn::record::{FullPrecisionSettings, NamedMpkBytesRecorder, Recorder};
+use burn::tensor::activation::sigmoid;
+use image::RgbImage;
+use omnitrack_data::BBox;
+use omnitrack_data::clip::{AugmentConfig, ClipConfig, prepare_frame};
+use omnitrack_model::feedback::{FeedbackEntry, TrackFeedback};
+use omnitrack_model::instances::TrackQueries;
+use omnitrack_model::omnitrack::{FrameInput, FrameOutput, OmniTrack, OmniTrackConfig};
+use omnitrack_model::ops::selective_scan::SelectiveScanBackend;
+use serde::Deserialize;
 
-/// Loads a trained network from a checkpoint folder.
-pub fn load(checkpoint: &Path) -> Result<Box<dyn FrameModel>, InferError> {
-    Err(InferError::Network {
-        path: checkpoint.to_path_buf(),
-        message: "loading the network is not available in this build".into(),
-    })
+use crate::decoder::{DecoderOutput, FrameOutputs};
+use crate::error::{InferError, Result};
+use crate::pipeline::FrameModel;
+use crate::tracklet::TrackState;
+use crate::tracklet_manager::LiveTracklet;
+
+/// The CPU backend of the binaries (DESIGN §2), or wgpu with the `wgpu` feature.
+#[cfg(not(feature = "wgpu"))]
+pub type InferBackend = burn::backend::Flex;
+/// The CPU backend of the binaries (DESIGN §2), or wgpu with the `wgpu` feature.
+#[cfg(feature = "wgpu")]
+pub type InferBackend = burn::backend::Wgpu;
+
+/// The part of a run's configuration inference needs (written by `train` in `state.json`).
+#[derive(Debug, Clone, Deserialize)]
+pub struct NetworkSettings {
+    /// The network configuration.
+    pub model: OmniTrackConfig,
+    /// Columns added by the 360° extension, as a fraction of the panorama width.
+    pub extend_fraction: f64,
+}
+
+#[derive(Deserialize)]
+struct StateFile {
+    config: NetworkSettings,
+}
+
+/// Drives an [`OmniTrack`] network frame by frame.
+pub struct NetworkTracker<B: Backend> {
+    model: OmniTrack<B>,
+    clip: ClipConfig,
+    device: B::Device,
+    feedback: TrackFeedback<B>,
+    frame: u64,
+    width: f64,
+    height: f64,
+}
+
+impl<B: SelectiveScanBackend> NetworkTracker<B> {
+    /// Wraps a network whose frames are extended by `extend_fraction` of their width.
+    pub fn new(model: OmniTrack<B>, extend_fraction: f64, device: B::Device) -> Self {
+        let [h, w] = model.input_size();
+        let clip = ClipConfig {
+            input_height: h,
+            input_width: w,
+            extend_fraction,
+            augment: AugmentConfig::none(),
+            ..ClipConfig::small()
+        };
+        Self {
+            model,
+            clip,
+            device,
+            feedback: TrackFeedback::default(),
+            frame: 0,
+            width: 0.0,
+            height: 0.0,
+        }
+    }
+
+    /// Source-image width of the extended panorama.
+    fn extended_width(&self) -> f64 {
+        omnitrack_data::clip::extended_width(&self.clip, self.width as u32) as f64
+    }
+
+    fn image(&self, image: &RgbImage) -> Result<Tensor<B, 4>> {
+        let prepared = prepare_frame(image, &[], &self.clip).map_err(network_error)?;
+        let [h, w] = self.model.input_size();
+        Ok(Tensor::from_data(
+            TensorData::new(prepared.image, [1, 3, h, w]),
+            &self.device,
+        ))
+    }
+
+    fn track_queries(&mut self, live: &[LiveTracklet<'_>]) -> Result<Option<TrackQueries<B>>> {
+        if live.is_empty() || !self.model.uses_flexitrack() {
+            self.feedback.reset();
+            return Ok(None);
+        }
+        let d = self.embedding_dim();
+        let entries: Vec<FeedbackEntry> = live
+            .iter()
+            .map(|t| FeedbackEntry {
+                id: t.id,
+                observed: t.state == TrackState::Tracked || t.state == TrackState::Tentative,
+                confidence: t.score as f32,
+            })
+            .collect();
+        let flat: Vec<f32> = live
+            .iter()
+            .flat_map(|t| embedding_or_zero(t.embedding, d))
+            .collect();
+        let embeddings = Tensor::from_data(TensorData::new(flat, [live.len(), d]), &self.device);
+        let content = self
+            .feedback
+            .next_contents(self.model.memory.as_ref(), &entries, embeddings, self.frame)
+            .map_err(network_error)?;
+        let ext = self.extended_width();
+        let anchors: Vec<f32> = live
+            .iter()
+            .flat_map(|t| normalised(t.anchor, ext, self.width, self.height))
+            .collect();
+        let anchors = Tensor::from_data(TensorData::new(anchors, [live.len(), 4]), &self.device);
+        Ok(Some(self.model.track_queries(content, anchors, false)))
+    }
+
+    fn outputs(&self, out: &FrameOutput<B>) -> Result<FrameOutputs> {
+        let last = out.last();
+        let [_, q, _] = last.logits.dims();
+        let scores = host(sigmoid(last.logits.clone().max_dim(2)).reshape([q]));
+        let boxes = host(last.boxes.clone().reshape([q, 4]));
+        let d = self.embedding_dim();
+        let hidden = host(out.hidden.clone().reshape([q, d]));
+        let ext = self.extended_width();
+        let output = |i: usize| {
+            let b = &boxes[4 * i..4 * i + 4];
+            let bbox = pixels([b[0], b[1], b[2], b[3]], ext, self.width, self.height);
+            DecoderOutput::new(
+                bbox,
+                f64::from(scores[i]),
+                hidden[d * i..d * (i + 1)].to_vec(),
+            )
+        };
+        Ok(FrameOutputs::new(
+            out.layout.flexi_range().map(output).collect(),
+            out.layout.learnable_range().map(output).collect(),
+        ))
+    }
+}
+
+impl<B: SelectiveScanBackend> FrameModel for NetworkTracker<B> {
+    fn begin_sequence(&mut self, width: u32, height: u32) -> Result<()> {
+        self.feedback.reset();
+        self.frame = 0;
+        self.width = f64::from(width);
+        self.height = f64::from(height);
+        Ok(())
+    }
+
+    fn step(&mut self, image: &RgbImage, live: &[LiveTracklet<'_>]) -> Result<FrameOutputs> {
+        let tracks = self.track_queries(live)?;
+        let input = FrameInput {
+            image: self.image(image)?,
+            tracks,
+            denoising: None,
+        };
+        let out = self.model.forward(input).map_err(network_error)?;
+        self.frame += 1;
+        self.outputs(&out)
+    }
+
+    fn embedding_dim(&self) -> usize {
+        self.model.hidden_dim()
+    }
+}
+
+/// An embedding of the right length (a tracklet born from a scripted source may have none).
+fn embedding_or_zero(e: &[f32], d: usize) -> Vec<f32> {
+    if e.len() == d {
+        e.to_vec()
+    } else {
+        vec![0.0; d]
+    }
+}
+
+/// A source-pixel box (x in `[0, W)`) as a normalised cxcywh box of the extended input.
+fn normalised(b: BBox, ext: f64, width: f64, height: f64) -> [f32; 4] {
+    let cx = (b.x + b.w / 2.0).rem_euclid(width);
+    [
+        (cx / ext) as f32,
+        ((b.y + b.h / 2.0) / height) as f32,
+        (b.w / ext) as f32,
+        (b.h / height) as f32,
+    ]
+}
+
+/// A normalised cxcywh box of the extended input in source pixels, its centre wrapped into
+/// `[0, W)`.
+fn pixels(b: [f32; 4], ext: f64, width: f64, height: f64) -> BBox {
+    let [cx, cy, w, h] = b.map(f64::from);
+    let (w, h) = (w * ext, h * height);
+    let cx = (cx * ext).rem_euclid(width);
+    BBox::new(cx - w / 2.0, cy * height - h / 2.0, w, h)
+}
+
+fn host<B: Backend, const D: usize>(t: Tensor<B, D>) -> Vec<f32> {
+    t.into_data().convert::<f32>().to_vec().unwrap_or_default()
+}
+
+fn network_error(e: impl std::fmt::Display) -> InferError {
+    InferError::Model(e.to_string())
+}
+
+/// Loads the network of a checkpoint folder (`model.mpk` + `state.json`, as `train` writes
+/// them) on the binaries' backend.
+pub fn load(checkpoint: &Path) -> Result<Box<dyn FrameModel>> {
+    let device = Default::default();
+    Ok(Box::new(load_tracker::<InferBackend>(checkpoint, &device)?))
+}
+
+/// Loads a checkpoint folder's network on any backend.
+pub fn load_tracker<B: SelectiveScanBackend>(
+    checkpoint: &Path,
+    device: &B::Device,
+) -> Result<NetworkTracker<B>> {
+    let fail = |path: &Path, message: String| InferError::Network {
+        path: path.to_path_buf(),
+        message,
+    };
+    let state_path = checkpoint.join("state.json");
+    let text = fs::read_to_string(&state_path).map_err(|e| fail(&state_path, e.to_string()))?;
+    let state: StateFile =
+        serde_json::from_str(&text).map_err(|e| fail(&state_path, e.to_string()))?;
+    let model_path = checkpoint.join("model.mpk");
+    let bytes = fs::read(&model_path).map_err(|e| fail(&model_path, e.to_string()))?;
+    let record = NamedMpkBytesRecorder::<FullPrecisionSettings>::default()
+        .load(bytes, device)
+        .map_err(|e| fail(&model_path, e.to_string()))?;
+    let model = state
+        .config
+        .model
+        .init::<B>(device)
+        .map_err(|e| fail(&state_path, e.to_string()))?
+        .load_record(record);
+    Ok(NetworkTracker::new(
+        model,
+        state.config.extend_fraction,
+        device.clone(),
+    ))
 }

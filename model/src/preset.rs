@@ -18,7 +18,7 @@ use crate::transformer::{DeformableDecoderConfig, DeformableEncoderConfig};
 pub enum Preset {
     /// A few thousand parameters per block at 32×128: unit and integration tests.
     Tiny,
-    /// The CPU default: 128×512 input, ResNet-18 at half width, 1 + 3 layers.
+    /// The CPU default: 128×512 input, ResNet-18 at quarter width, d_model 64, 1 + 3 layers.
     Small,
     /// The paper's network at 480×4160.
     Paper,
@@ -90,17 +90,17 @@ impl Preset {
             Preset::Small => Sizes {
                 input: [128, 512],
                 depth: ResNetDepth::R18,
-                base_width: 32,
+                base_width: 16,
                 d_state: 8,
                 expand: 1,
-                d_model: 128,
+                d_model: 64,
                 heads: 4,
                 points: 4,
                 enc_layers: 1,
                 dec_layers: 3,
-                ffn: 512,
-                queries: 60,
-                dn_queries: 100,
+                ffn: 256,
+                queries: 40,
+                dn_queries: 60,
                 groups: 8,
             },
             Preset::Paper => Sizes {

@@ -58,7 +58,7 @@ impl DeformableDecoderConfig {
         device: &B::Device,
     ) -> Result<DeformableDecoder<B>, TransformerError> {
         let d = self.d_model;
-        if d % 2 != 0 || self.layers == 0 || self.num_classes == 0 {
+        if !d.is_multiple_of(2) || self.layers == 0 || self.num_classes == 0 {
             return Err(TransformerError::InvalidConfig(format!(
                 "the decoder needs an even d_model, at least one layer and one class, got d_model \
                  {d}, {} layers, {} classes",

@@ -37,7 +37,7 @@ impl DeformableEncoderConfig {
         &self,
         device: &B::Device,
     ) -> Result<DeformableEncoder<B>, TransformerError> {
-        if self.d_model % 2 != 0 {
+        if !self.d_model.is_multiple_of(2) {
             return Err(TransformerError::InvalidConfig(format!(
                 "the encoder's d_model must be even for the sine position embedding, got {}",
                 self.d_model

@@ -97,7 +97,7 @@ pub(crate) fn check_attention_sizes(
             "n_heads {n_heads}, n_levels {n_levels} and n_points {n_points} must all be at least 1"
         )));
     }
-    if d_model == 0 || d_model % n_heads != 0 {
+    if d_model == 0 || !d_model.is_multiple_of(n_heads) {
         return Err(TransformerError::InvalidConfig(format!(
             "d_model {d_model} cannot be split into {n_heads} heads"
         )));

@@ -43,7 +43,7 @@ fn sine_embed<B: Backend>(coords: Tensor<B, 3>, features: usize) -> Tensor<B, 3>
 /// - returns `[B, d, H, W]`
 pub fn sine_position_map<B: Backend>(map: &Tensor<B, 4>) -> Result<Tensor<B, 4>, TransformerError> {
     let [b, d, h, w] = map.dims();
-    if d == 0 || d % 2 != 0 {
+    if d == 0 || !d.is_multiple_of(2) {
         return Err(TransformerError::InvalidConfig(format!(
             "a 2-D sine position embedding needs an even channel count, got {d}"
         )));
@@ -86,7 +86,7 @@ pub fn sine_box_embedding<B: Backend>(
     boxes: Tensor<B, 3>,
     d_model: usize,
 ) -> Result<Tensor<B, 3>, TransformerError> {
-    if d_model == 0 || d_model % 2 != 0 {
+    if d_model == 0 || !d_model.is_multiple_of(2) {
         return Err(TransformerError::InvalidConfig(format!(
             "a box sine embedding needs an even d_model, got {d_model}"
         )));

@@ -357,7 +357,7 @@ mod tests {
             t
         };
         let value_data = value.to_data().to_vec::<f32>().unwrap();
-        for i in 0..value_data.len() {
+        for (i, &grad) in value_grad.iter().enumerate() {
             let at = |d| {
                 Tensor::from_data(
                     TensorData::new(bump(&value_data, i, d), [2, 10, 2]),
@@ -365,21 +365,16 @@ mod tests {
                 )
             };
             let fd = (f(at(eps), loc.clone()) - f(at(-eps), loc.clone())) / (2.0 * eps as f64);
-            assert!(
-                (fd - value_grad[i] as f64).abs() < 1e-2,
-                "value {i}: {fd} vs {}",
-                value_grad[i]
-            );
+            assert!((fd - grad as f64).abs() < 1e-2, "value {i}: {fd} vs {grad}");
         }
-        for i in 0..locs.len() {
+        for (i, &grad) in loc_grad.iter().enumerate() {
             let at =
                 |d| Tensor::from_data(TensorData::new(bump(&locs, i, d), [2, 1, 2, 2]), &device);
             let fd = (f(value.clone(), at(eps)) - f(value.clone(), at(-eps))) / (2.0 * eps as f64);
-            assert!(loc_grad[i].abs() > 1e-3, "location {i} has no gradient");
+            assert!(grad.abs() > 1e-3, "location {i} has no gradient");
             assert!(
-                (fd - loc_grad[i] as f64).abs() < 2e-2 * fd.abs().max(1.0),
-                "location {i}: {fd} vs {}",
-                loc_grad[i]
+                (fd - grad as f64).abs() < 2e-2 * fd.abs().max(1.0),
+                "location {i}: {fd} vs {grad}"
             );
         }
     }

@@ -1,0 +1,332 @@
+//! Atomic checkpoints. A checkpoint is the directory `<run>/checkpoint/` holding `model.mpk`,
+//! `optimizer.mpk` (Burn records at full precision) and `state.json` ([`TrainState`]).
+//!
+//! Saving writes everything into `<run>/checkpoint.tmp/` and syncs it; the current checkpoint
+//! is then renamed to `checkpoint.prev/`, the new one renamed into place, and only then the
+//! previous one removed. At every instant one complete checkpoint exists: `checkpoint/`, or,
+//! after a crash between the two renames, `checkpoint.prev/`, which [`load`] falls back to.
+
+use crate::durable::{sync_dir, write_synced};
+use crate::schedule::Schedule;
+use crate::{Result, TrainError};
+use burn::module::{AutodiffModule, Module};
+use burn::optim::Optimizer;
+use burn::record::{FullPrecisionSettings, NamedMpkBytesRecorder, Record, Recorder};
+use burn::tensor::backend::AutodiffBackend;
+use serde::{Deserialize, Serialize};
+use std::fs;
+use std::path::{Path, PathBuf};
+
+/// Name of the complete checkpoint directory inside a run directory.
+pub const CHECKPOINT_DIR: &str = "checkpoint";
+const TMP_DIR: &str = "checkpoint.tmp";
+const PREV_DIR: &str = "checkpoint.prev";
+const MODEL_FILE: &str = "model.mpk";
+const OPTIMIZER_FILE: &str = "optimizer.mpk";
+const STATE_FILE: &str = "state.json";
+
+type Bytes = NamedMpkBytesRecorder<FullPrecisionSettings>;
+
+/// Counters of skipped steps whose loss was NaN or infinite.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct NonFiniteCounters {
+    /// Skipped steps over the whole run.
+    pub total: u64,
+    /// Skipped steps since the last finite one.
+    pub consecutive: u64,
+}
+
+/// Everything besides the network and optimizer needed to continue a run exactly.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainState {
+    /// Number of optimizer steps done.
+    pub step: u64,
+    /// Current epoch (passes over the clip sampler).
+    pub epoch: u64,
+    /// State words of the training random-number generator.
+    pub rng_state: Vec<u64>,
+    /// The clip sampler's position, in whatever form the sampler serialises to.
+    pub sampler: serde_json::Value,
+    /// The learning-rate schedule.
+    pub schedule: Schedule,
+    /// Non-finite loss counters.
+    pub non_finite: NonFiniteCounters,
+    /// The run's full configuration.
+    pub config: serde_json::Value,
+}
+
+/// Records and state read back from a checkpoint.
+#[derive(Debug)]
+pub struct LoadedCheckpoint<MR, OR> {
+    /// The model record; apply with `Module::load_record`.
+    pub model: MR,
+    /// The optimizer record; apply with `Optimizer::load_record`.
+    pub optimizer: OR,
+    /// The training state.
+    pub state: TrainState,
+    /// The directory it was read from (`checkpoint/` or `checkpoint.prev/`).
+    pub dir: PathBuf,
+}
+
+/// Writes a checkpoint of `model`, `optim` and `state` into `run_dir` atomically; returns the
+/// checkpoint directory.
+pub fn save<B, M, O>(run_dir: &Path, model: &M, optim: &O, state: &TrainState) -> Result<PathBuf>
+where
+    B: AutodiffBackend,
+    M: AutodiffModule<B>,
+    O: Optimizer<M, B>,
+{
+    let tmp = run_dir.join(TMP_DIR);
+    if tmp.exists() {
+        // Left by a crash during an earlier save: it was never the checkpoint of record.
+        fs::remove_dir_all(&tmp).map_err(|e| TrainError::io(&tmp, e))?;
+    }
+    fs::create_dir_all(&tmp).map_err(|e| TrainError::io(&tmp, e))?;
+    write_record::<B, _>(&tmp.join(MODEL_FILE), model.clone().into_record())?;
+    write_record::<B, _>(&tmp.join(OPTIMIZER_FILE), optim.to_record())?;
+    let state_path = tmp.join(STATE_FILE);
+    let json = serde_json::to_vec_pretty(state).map_err(|e| TrainError::Json {
+        path: state_path.clone(),
+        source: e,
+    })?;
+    write_synced(&state_path, &json)?;
+    sync_dir(&tmp)?;
+    commit(run_dir, &tmp)
+}
+
+/// Swaps the finished temporary directory in, keeping the previous one until it is in place.
+fn commit(run_dir: &Path, tmp: &Path) -> Result<PathBuf> {
+    let current = run_dir.join(CHECKPOINT_DIR);
+    let prev = run_dir.join(PREV_DIR);
+    if current.exists() {
+        if prev.exists() {
+            fs::remove_dir_all(&prev).map_err(|e| TrainError::io(&prev, e))?;
+        }
+        fs::rename(&current, &prev).map_err(|e| TrainError::io(&current, e))?;
+    }
+    fs::rename(tmp, &current).map_err(|e| TrainError::io(tmp, e))?;
+    sync_dir(run_dir)?;
+    if prev.exists() {
+        fs::remove_dir_all(&prev).map_err(|e| TrainError::io(&prev, e))?;
+    }
+    Ok(current)
+}
+
+/// Reads the checkpoint of `run_dir`: `checkpoint/`, or `checkpoint.prev/` when a save was
+/// interrupted between its renames. A leftover `checkpoint.tmp/` is ignored.
+pub fn load<B, M, O>(
+    run_dir: &Path,
+    device: &B::Device,
+) -> Result<LoadedCheckpoint<<M as Module<B>>::Record, O::Record>>
+where
+    B: AutodiffBackend,
+    M: AutodiffModule<B>,
+    O: Optimizer<M, B>,
+{
+    let dir = [CHECKPOINT_DIR, PREV_DIR]
+        .iter()
+        .map(|name| run_dir.join(name))
+        .find(|d| d.is_dir())
+        .ok_or_else(|| TrainError::NoCheckpoint(run_dir.to_path_buf()))?;
+    let state = read_state(&dir.join(STATE_FILE))?;
+    Ok(LoadedCheckpoint {
+        model: read_record::<B, _>(&dir.join(MODEL_FILE), device)?,
+        optimizer: read_record::<B, _>(&dir.join(OPTIMIZER_FILE), device)?,
+        state,
+        dir,
+    })
+}
+
+/// Reads and parses a `state.json`.
+pub fn read_state(path: &Path) -> Result<TrainState> {
+    let bytes = fs::read(path).map_err(|e| TrainError::io(path, e))?;
+    serde_json::from_slice(&bytes).map_err(|e| TrainError::Json {
+        path: path.to_path_buf(),
+        source: e,
+    })
+}
+
+fn write_record<B: AutodiffBackend, R: Record<B>>(path: &Path, record: R) -> Result<()> {
+    let bytes =
+        Recorder::<B>::record(&Bytes::default(), record, ()).map_err(|e| TrainError::Record {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+    write_synced(path, &bytes)
+}
+
+fn read_record<B: AutodiffBackend, R: Record<B>>(path: &Path, device: &B::Device) -> Result<R> {
+    let bytes = fs::read(path).map_err(|e| TrainError::io(path, e))?;
+    Recorder::<B>::load(&Bytes::default(), bytes, device).map_err(|e| TrainError::Record {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::schedule::ScheduleConfig;
+    use burn::backend::{Autodiff, NdArray};
+    use burn::nn::{Linear, LinearConfig};
+    use burn::optim::adaptor::OptimizerAdaptor;
+    use burn::optim::{AdamW, AdamWConfig, GradientsParams};
+    use burn::tensor::Tensor;
+
+    type B = Autodiff<NdArray<f32>>;
+    type Opt = OptimizerAdaptor<AdamW, Linear<B>, B>;
+
+    fn state(step: u64) -> TrainState {
+        let config = ScheduleConfig {
+            base_lr: 1e-2,
+            warmup_steps: 0,
+            min_lr_ratio: 0.1,
+            backbone_lr_multiplier: 1.0,
+        };
+        TrainState {
+            step,
+            epoch: 0,
+            rng_state: vec![7, 11],
+            sampler: serde_json::json!({"cursor": step}),
+            schedule: Schedule::new(config, 6).unwrap(),
+            non_finite: NonFiniteCounters::default(),
+            config: serde_json::json!({"preset": "test"}),
+        }
+    }
+
+    fn optimizer() -> Opt {
+        AdamWConfig::new()
+            .with_epsilon(1e-8)
+            .with_weight_decay(1e-2)
+            .init()
+    }
+
+    fn train(mut model: Linear<B>, optim: &mut Opt, steps: std::ops::Range<u64>) -> Linear<B> {
+        let device = Default::default();
+        let x = Tensor::<B, 2>::from_data(
+            [[0.5, -1.0, 2.0], [1.5, 0.3, -0.7], [0.1, 0.2, 0.3]],
+            &device,
+        );
+        let y = Tensor::<B, 2>::from_data([[1.0, 0.0], [0.0, 1.0], [0.5, 0.5]], &device);
+        let schedule = state(0).schedule;
+        for step in steps {
+            let loss = (model.forward(x.clone()) - y.clone())
+                .powf_scalar(2.0)
+                .mean();
+            let grads = GradientsParams::from_grads(loss.backward(), &model);
+            model = optim.step(schedule.lr_at(step), model, grads);
+        }
+        model
+    }
+
+    fn weights(model: &Linear<B>) -> Vec<f32> {
+        let mut w = model.weight.val().into_data().to_vec::<f32>().unwrap();
+        w.extend(
+            model
+                .bias
+                .as_ref()
+                .unwrap()
+                .val()
+                .into_data()
+                .to_vec::<f32>()
+                .unwrap(),
+        );
+        w
+    }
+
+    #[test]
+    fn resume_equals_uninterrupted() {
+        let device = Default::default();
+        let run = tempfile::tempdir().unwrap();
+        let start = LinearConfig::new(3, 2).init::<B>(&device);
+        // Reading the weights initialises Burn's lazy parameters; clones made before that would
+        // each draw their own random initial values.
+        let initial = weights(&start);
+        let mut optim = optimizer();
+        let straight = train(start.clone(), &mut optim, 0..6);
+
+        let mut optim = optimizer();
+        let half = train(start, &mut optim, 0..3);
+        save(run.path(), &half, &optim, &state(3)).unwrap();
+        // A second save exercises the rename of an existing checkpoint.
+        let dir = save(run.path(), &half, &optim, &state(3)).unwrap();
+        assert_eq!(dir, run.path().join(CHECKPOINT_DIR));
+        assert!(!run.path().join(PREV_DIR).exists());
+        assert!(!run.path().join(TMP_DIR).exists());
+
+        let loaded = load::<B, Linear<B>, Opt>(run.path(), &device).unwrap();
+        assert_eq!(loaded.state, state(3));
+        let fresh = LinearConfig::new(3, 2)
+            .init::<B>(&device)
+            .load_record(loaded.model);
+        let mut fresh_optim = optimizer().load_record(loaded.optimizer);
+        let resumed = train(fresh, &mut fresh_optim, 3..6);
+        let (a, b) = (weights(&straight), weights(&resumed));
+        for (x, y) in a.iter().zip(&b) {
+            assert!((x - y).abs() <= 1e-6, "{a:?} vs {b:?}");
+        }
+        assert_ne!(weights(&half), initial, "training must change the weights");
+        assert_ne!(weights(&half), a);
+    }
+
+    fn saved_run() -> tempfile::TempDir {
+        let run = tempfile::tempdir().unwrap();
+        let model = LinearConfig::new(3, 2).init::<B>(&Default::default());
+        save(run.path(), &model, &optimizer(), &state(5)).unwrap();
+        run
+    }
+
+    fn load_state(run: &Path) -> Result<TrainState> {
+        load::<B, Linear<B>, Opt>(run, &Default::default()).map(|c| c.state)
+    }
+
+    #[test]
+    fn half_written_tmp_does_not_break_loading_or_saving() {
+        let run = saved_run();
+        let tmp = run.path().join(TMP_DIR);
+        fs::create_dir_all(&tmp).unwrap();
+        fs::write(tmp.join(MODEL_FILE), b"trunc").unwrap();
+        assert_eq!(load_state(run.path()).unwrap().step, 5);
+        let model = LinearConfig::new(3, 2).init::<B>(&Default::default());
+        save(run.path(), &model, &optimizer(), &state(6)).unwrap();
+        assert_eq!(load_state(run.path()).unwrap().step, 6);
+    }
+
+    #[test]
+    fn crash_between_renames_falls_back_to_prev() {
+        let run = saved_run();
+        fs::rename(run.path().join(CHECKPOINT_DIR), run.path().join(PREV_DIR)).unwrap();
+        assert_eq!(load_state(run.path()).unwrap().step, 5);
+    }
+
+    #[test]
+    fn corrupt_state_names_the_file() {
+        let run = saved_run();
+        let path = run.path().join(CHECKPOINT_DIR).join(STATE_FILE);
+        fs::write(&path, b"{\"step\": 5,").unwrap();
+        let err = load_state(run.path()).unwrap_err();
+        assert!(matches!(err, TrainError::Json { .. }));
+        assert!(
+            err.to_string().contains(&path.display().to_string()),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn corrupt_record_names_the_file() {
+        let run = saved_run();
+        let path = run.path().join(CHECKPOINT_DIR).join(OPTIMIZER_FILE);
+        fs::write(&path, b"not a record").unwrap();
+        let err = load_state(run.path()).unwrap_err();
+        assert!(err.to_string().contains(OPTIMIZER_FILE), "{err}");
+    }
+
+    #[test]
+    fn missing_checkpoint_is_an_error() {
+        let run = tempfile::tempdir().unwrap();
+        assert!(matches!(
+            load_state(run.path()),
+            Err(TrainError::NoCheckpoint(_))
+        ));
+    }
+}

@@ -1,0 +1,121 @@
+//! Training of OmniTrack++: the Hungarian-matched DETR loss, clip training with denoising and
+//! FlexiTrack feedback, checkpoints, logs and plots.
+//!
+//! The building blocks (matcher, losses, schedule, checkpoints, logs, plots) are generic over
+//! the Burn backend; [`criterion`] and [`step`] apply them to the network, and [`trainer`] is the
+//! loop the `train` binary runs.
+
+pub mod box_ops;
+pub mod checkpoint;
+pub mod config;
+pub mod criterion;
+pub mod data;
+mod durable;
+pub mod log;
+pub mod loss;
+pub mod matcher;
+pub mod optim;
+pub mod plot;
+pub mod schedule;
+pub mod step;
+pub mod targets;
+pub mod trainer;
+pub mod validation;
+
+use std::path::PathBuf;
+
+/// Errors shared by the training building blocks. File errors name the file (and line).
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// Reading, writing, renaming or syncing a file or directory failed.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file or directory concerned.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// A Burn record (model or optimizer state) could not be encoded or decoded.
+    #[error("{}: {message}", path.display())]
+    Record {
+        /// The record file.
+        path: PathBuf,
+        /// What the recorder reported.
+        message: String,
+    },
+    /// A JSON file could not be parsed or written.
+    #[error("{}: invalid JSON: {source}", path.display())]
+    Json {
+        /// The JSON file.
+        path: PathBuf,
+        /// The parser's error, with line and column.
+        source: serde_json::Error,
+    },
+    /// A CSV log is malformed.
+    #[error("{}:{line}: {message}", path.display())]
+    Csv {
+        /// The CSV file.
+        path: PathBuf,
+        /// 1-based line number.
+        line: usize,
+        /// What is wrong with the line.
+        message: String,
+    },
+    /// A run directory holds no complete checkpoint.
+    #[error("{}: no checkpoint (neither checkpoint/ nor checkpoint.prev/)", .0.display())]
+    NoCheckpoint(PathBuf),
+    /// Inputs to the matcher or the loss have inconsistent shapes or out-of-range indices.
+    #[error("invalid input: {0}")]
+    InvalidInput(String),
+    /// The linear sum assignment could not be solved.
+    #[error("assignment failed: {0}")]
+    Assignment(String),
+    /// A learning-rate schedule or budget is invalid.
+    #[error("invalid schedule: {0}")]
+    Schedule(String),
+    /// The network could not be built or run.
+    #[error(transparent)]
+    Model(#[from] omnitrack_model::error::ModelError),
+    /// A data set or image could not be read (the message names the file and line).
+    #[error(transparent)]
+    Data(#[from] omnitrack_data::DataError),
+    /// Tracking the validation sequences failed.
+    #[error(transparent)]
+    Infer(#[from] omnitrack_infer::InferError),
+    /// Scoring the validation sequences failed.
+    #[error(transparent)]
+    Eval(#[from] omnitrack_eval::EvalError),
+    /// Too many consecutive steps had a non-finite loss.
+    #[error(
+        "{consecutive} consecutive steps had a non-finite loss; stopped. The last good checkpoint \
+         in {} is intact (resume with a lower --lr)",
+        run_dir.display()
+    )]
+    NonFinite {
+        /// Consecutive non-finite steps.
+        consecutive: u64,
+        /// The run folder.
+        run_dir: PathBuf,
+    },
+    /// Drawing the training curves failed.
+    #[error("{}: cannot draw the plot: {message}", path.display())]
+    Plot {
+        /// The output image.
+        path: PathBuf,
+        /// What the drawing backend reported.
+        message: String,
+    },
+}
+
+/// Result type of this crate.
+pub type Result<T> = std::result::Result<T, TrainError>;
+
+impl TrainError {
+    /// Wraps an I/O error together with the path it concerns.
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        TrainError::Io {
+            path: path.into(),
+            source,
+        }
+    }
+}

@@ -1,0 +1,310 @@
+//! CSV logs of a run: one row per logged step, `step` first, then the caller's columns.
+//! Every row is flushed as it is written so a killed run loses at most the row in flight; on
+//! resume, rows past the resumed step are dropped so the log matches the checkpoint.
+
+use crate::durable::replace_file;
+use crate::{Result, TrainError};
+use std::fs::{self, File, OpenOptions};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// Columns of the validation log, after `step`.
+pub const VALIDATION_COLUMNS: [&str; 5] = ["HOTA", "DetA", "AssA", "IDF1", "MOTA"];
+
+/// Validation metrics of one evaluation, as fractions.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ValidationMetrics {
+    /// Higher Order Tracking Accuracy.
+    pub hota: f64,
+    /// Detection accuracy.
+    pub deta: f64,
+    /// Association accuracy.
+    pub assa: f64,
+    /// Identity F1.
+    pub idf1: f64,
+    /// CLEAR MOT accuracy.
+    pub mota: f64,
+}
+
+impl ValidationMetrics {
+    /// The values in the order of [`VALIDATION_COLUMNS`].
+    pub fn values(&self) -> [f64; 5] {
+        [self.hota, self.deta, self.assa, self.idf1, self.mota]
+    }
+}
+
+/// One row of a log.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LogRow {
+    /// Training step the row belongs to.
+    pub step: u64,
+    /// Values of the columns after `step`.
+    pub values: Vec<f64>,
+}
+
+/// A log read back from disk.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LogTable {
+    /// Column names after `step`.
+    pub columns: Vec<String>,
+    /// The rows, in file order.
+    pub rows: Vec<LogRow>,
+}
+
+impl LogTable {
+    /// Reads a log written by [`CsvLog`]; malformed lines are errors naming file and line.
+    pub fn read(path: &Path) -> Result<Self> {
+        let text = fs::read_to_string(path).map_err(|e| TrainError::io(path, e))?;
+        let mut lines = text.lines();
+        let header = lines
+            .next()
+            .ok_or_else(|| csv_error(path, 1, "empty file, no header"))?;
+        let columns = parse_header(path, header)?;
+        let rows = lines
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty())
+            .map(|(i, l)| parse_row(path, i + 2, l, columns.len()))
+            .collect::<Result<_>>()?;
+        Ok(LogTable { columns, rows })
+    }
+
+    /// `(step, value)` points of the named column (rows too short for it are skipped); `None`
+    /// if there is no such column.
+    pub fn column(&self, name: &str) -> Option<Vec<(u64, f64)>> {
+        let index = self.columns.iter().position(|c| c == name)?;
+        Some(
+            self.rows
+                .iter()
+                .filter_map(|r| r.values.get(index).map(|&v| (r.step, v)))
+                .collect(),
+        )
+    }
+
+    fn to_csv(&self) -> String {
+        let mut out = header_line(&self.columns);
+        for row in &self.rows {
+            out.push_str(&row_line(row.step, &row.values));
+        }
+        out
+    }
+}
+
+/// An open log that appends rows.
+#[derive(Debug)]
+pub struct CsvLog {
+    path: PathBuf,
+    file: File,
+    columns: usize,
+}
+
+impl CsvLog {
+    /// Starts a new log at `path` (replacing any file there) with header `step,<columns>`.
+    pub fn create(path: &Path, columns: &[&str]) -> Result<Self> {
+        let columns: Vec<String> = columns.iter().map(|c| c.to_string()).collect();
+        replace_file(path, header_line(&columns).as_bytes())?;
+        Self::open_append(path, columns.len())
+    }
+
+    /// Continues the log of a run resumed at `step`: rows after `step` are dropped (the file is
+    /// rewritten atomically). The header must match `columns`; a missing file starts a new log.
+    pub fn resume(path: &Path, columns: &[&str], step: u64) -> Result<Self> {
+        if !path.exists() {
+            return Self::create(path, columns);
+        }
+        let mut table = LogTable::read(path)?;
+        if table.columns != columns {
+            let message = format!(
+                "header {:?} does not match the expected {columns:?}",
+                table.columns
+            );
+            return Err(csv_error(path, 1, &message));
+        }
+        table.rows.retain(|r| r.step <= step);
+        replace_file(path, table.to_csv().as_bytes())?;
+        Self::open_append(path, columns.len())
+    }
+
+    fn open_append(path: &Path, columns: usize) -> Result<Self> {
+        let file = OpenOptions::new()
+            .append(true)
+            .open(path)
+            .map_err(|e| TrainError::io(path, e))?;
+        Ok(CsvLog {
+            path: path.to_path_buf(),
+            file,
+            columns,
+        })
+    }
+
+    /// Appends one row and flushes it.
+    pub fn append(&mut self, step: u64, values: &[f64]) -> Result<()> {
+        if values.len() != self.columns {
+            return Err(TrainError::InvalidInput(format!(
+                "{}: row has {} values, the log has {} columns",
+                self.path.display(),
+                values.len(),
+                self.columns
+            )));
+        }
+        let line = row_line(step, values);
+        let path = &self.path;
+        self.file
+            .write_all(line.as_bytes())
+            .map_err(|e| TrainError::io(path, e))?;
+        self.file.flush().map_err(|e| TrainError::io(path, e))
+    }
+
+    /// The log's file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+fn header_line(columns: &[String]) -> String {
+    let mut line = String::from("step");
+    for c in columns {
+        line.push(',');
+        line.push_str(c);
+    }
+    line.push('\n');
+    line
+}
+
+fn row_line(step: u64, values: &[f64]) -> String {
+    let mut line = step.to_string();
+    for v in values {
+        // `{}` prints the shortest text that parses back to the same f64.
+        line.push_str(&format!(",{v}"));
+    }
+    line.push('\n');
+    line
+}
+
+fn parse_header(path: &Path, header: &str) -> Result<Vec<String>> {
+    let mut names = header.trim_end().split(',');
+    if names.next() != Some("step") {
+        return Err(csv_error(path, 1, "the first column must be `step`"));
+    }
+    Ok(names.map(str::to_string).collect())
+}
+
+fn parse_row(path: &Path, line_no: usize, line: &str, columns: usize) -> Result<LogRow> {
+    let mut fields = line.trim_end().split(',');
+    let step_text = fields.next().unwrap_or_default();
+    let step = step_text.parse::<u64>().map_err(|_| {
+        csv_error(
+            path,
+            line_no,
+            &format!("step `{step_text}` is not a whole number"),
+        )
+    })?;
+    let values = fields
+        .map(|f| {
+            f.parse::<f64>()
+                .map_err(|_| csv_error(path, line_no, &format!("`{f}` is not a number")))
+        })
+        .collect::<Result<Vec<f64>>>()?;
+    if values.len() != columns {
+        let message = format!("{} values, the header has {columns} columns", values.len());
+        return Err(csv_error(path, line_no, &message));
+    }
+    Ok(LogRow { step, values })
+}
+
+fn csv_error(path: &Path, line: usize, message: &str) -> TrainError {
+    TrainError::Csv {
+        path: path.to_path_buf(),
+        line,
+        message: message.to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const COLUMNS: [&str; 3] = ["lr", "loss", "loss_class"];
+
+    #[test]
+    fn rows_are_readable_immediately() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("train.csv");
+        let mut log = CsvLog::create(&path, &COLUMNS).unwrap();
+        log.append(1, &[1e-4, 2.5, 0.125]).unwrap();
+        log.append(2, &[2e-4, f64::NAN, 0.1]).unwrap();
+        // Read while the log is still open: every row was flushed.
+        let table = LogTable::read(&path).unwrap();
+        assert_eq!(table.columns, COLUMNS);
+        assert_eq!(table.rows.len(), 2);
+        assert_eq!(
+            table.rows[0],
+            LogRow {
+                step: 1,
+                values: vec![1e-4, 2.5, 0.125]
+            }
+        );
+        assert!(table.rows[1].values[1].is_nan());
+        assert_eq!(
+            table.column("loss_class").unwrap(),
+            vec![(1, 0.125), (2, 0.1)]
+        );
+        assert!(table.column("nope").is_none());
+        assert!(log.append(3, &[1.0]).is_err());
+    }
+
+    #[test]
+    fn resume_drops_rows_after_the_step() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("train.csv");
+        let mut log = CsvLog::create(&path, &COLUMNS).unwrap();
+        for step in 1..=5 {
+            log.append(step, &[0.1, step as f64, 0.0]).unwrap();
+        }
+        drop(log);
+        let mut log = CsvLog::resume(&path, &COLUMNS, 3).unwrap();
+        log.append(4, &[0.1, 40.0, 0.0]).unwrap();
+        let steps: Vec<(u64, f64)> = LogTable::read(&path).unwrap().column("loss").unwrap();
+        assert_eq!(steps, vec![(1, 1.0), (2, 2.0), (3, 3.0), (4, 40.0)]);
+    }
+
+    #[test]
+    fn resume_without_a_file_starts_fresh_and_checks_the_header() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("val.csv");
+        let mut log = CsvLog::resume(&path, &VALIDATION_COLUMNS, 10).unwrap();
+        let m = ValidationMetrics {
+            hota: 0.4,
+            deta: 0.5,
+            assa: 0.3,
+            idf1: 0.6,
+            mota: 0.2,
+        };
+        log.append(10, &m.values()).unwrap();
+        assert_eq!(
+            LogTable::read(&path).unwrap().column("AssA").unwrap(),
+            vec![(10, 0.3)]
+        );
+        let err = CsvLog::resume(&path, &COLUMNS, 10).unwrap_err();
+        assert!(err.to_string().contains("val.csv:1:"), "{err}");
+    }
+
+    #[test]
+    fn malformed_lines_name_file_and_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bad.csv");
+        fs::write(&path, "step,loss\n1,0.5\n2,abc\n").unwrap();
+        let err = LogTable::read(&path).unwrap_err();
+        assert!(err.to_string().contains("bad.csv:3:"), "{err}");
+        fs::write(&path, "step,loss\n1,0.5,7\n").unwrap();
+        assert!(
+            LogTable::read(&path)
+                .unwrap_err()
+                .to_string()
+                .contains("bad.csv:2:")
+        );
+        fs::write(&path, "loss\n").unwrap();
+        assert!(LogTable::read(&path).is_err());
+        fs::write(&path, "").unwrap();
+        assert!(LogTable::read(&path).is_err());
+    }
+}

@@ -1,0 +1,282 @@
+//! `train`: trains OmniTrack++ (with no arguments: the `small` preset on the built-in synthetic
+//! panoramas for 30 minutes on the CPU).
+
+use std::path::{Path, PathBuf};
+use std::time::{SystemTime, UNIX_EPOCH};
+
+use anyhow::{Context, Result, bail};
+use clap::Parser;
+use indicatif::{ProgressBar, ProgressStyle};
+use omnitrack_model::preset::Preset;
+use omnitrack_train::checkpoint::{CHECKPOINT_DIR, read_state};
+use omnitrack_train::config::{Budget, DataSource, TrainConfig};
+use omnitrack_train::log::ValidationMetrics;
+use omnitrack_train::step::ClipStats;
+use omnitrack_train::trainer::{Progress, Trainer};
+
+#[cfg(not(feature = "wgpu"))]
+type Backend = burn::backend::Autodiff<burn::backend::Flex>;
+#[cfg(feature = "wgpu")]
+type Backend = burn::backend::Autodiff<burn::backend::Wgpu>;
+
+/// Train the OmniTrack++ panoramic tracker.
+///
+/// With no arguments: generates the synthetic panoramic data set (8 training and 2 held-out
+/// validation sequences), trains the `small` preset on the CPU for 30 minutes, validates with
+/// HOTA/DetA/AssA/IDF1/MOTA on the held-out sequences, and leaves a run folder under `runs/`
+/// (checkpoint, train.csv, val.csv, curves.svg) that `infer` uses by default.
+#[derive(Parser, Debug)]
+#[command(version, about, long_about)]
+struct Cli {
+    /// Data-set root in the MOTChallenge layout (QuadTrack, BipTrack) or a JRDB root; the
+    /// synthetic panoramas when absent.
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// Layout of --data.
+    #[arg(long, default_value = "mot", value_parser = ["mot", "jrdb"])]
+    format: String,
+    /// Validation sequences of --data, comma-separated (default: JRDB's validation list, or the
+    /// last sequence).
+    #[arg(long, value_delimiter = ',')]
+    val: Vec<String>,
+    /// Synthetic data: training sequences.
+    #[arg(long, default_value_t = 8)]
+    train_sequences: u32,
+    /// Synthetic data: held-out validation sequences (0: no validation).
+    #[arg(long, default_value_t = 2)]
+    val_sequences: u32,
+    /// Synthetic data: frames per sequence.
+    #[arg(long, default_value_t = 150)]
+    frames: usize,
+    /// Network preset: tiny, small or paper.
+    #[arg(long, default_value = "small")]
+    preset: Preset,
+    /// Stop after N passes over the training clips.
+    #[arg(long, conflicts_with_all = ["max_steps", "minutes"])]
+    epochs: Option<u64>,
+    /// Stop after N optimizer steps (one clip each).
+    #[arg(long, conflicts_with = "minutes")]
+    max_steps: Option<u64>,
+    /// Wall-clock budget in minutes (default 30): the schedule is fitted to it and the run
+    /// stops with a checkpoint when it is spent.
+    #[arg(long)]
+    minutes: Option<f64>,
+    /// Run folder (default: a new folder under runs/).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Continue the run in --out (or the latest run under runs/) from its checkpoint.
+    #[arg(long)]
+    resume: bool,
+    /// Seed of initialisation, noise and clip sampling.
+    #[arg(long, default_value_t = 2025)]
+    seed: u64,
+    /// Peak learning rate.
+    #[arg(long)]
+    lr: Option<f64>,
+    /// Frames per training clip.
+    #[arg(long)]
+    clip_len: Option<usize>,
+    /// Steps between checkpoints.
+    #[arg(long)]
+    checkpoint_every: Option<u64>,
+    /// Minutes between validations.
+    #[arg(long)]
+    validate_every: Option<f64>,
+    /// Ablation: no DynamicSSM block.
+    #[arg(long)]
+    no_dssm: bool,
+    /// Ablation: no ExpertTrack Memory (a tracklet's content is its last embedding).
+    #[arg(long)]
+    no_memory: bool,
+    /// Ablation: no FlexiTrack instances (no track feedback).
+    #[arg(long)]
+    no_flexitrack: bool,
+    /// Ablation: no denoising instances.
+    #[arg(long)]
+    no_denoising: bool,
+    /// No progress bar (one line per validation only).
+    #[arg(long)]
+    quiet: bool,
+}
+
+fn main() {
+    if let Err(err) = run(Cli::parse()) {
+        eprintln!("error: {err:#}");
+        std::process::exit(1);
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
+    let (run_dir, config) = if cli.resume {
+        resumed(&cli)?
+    } else {
+        (new_run_dir(&cli), config_from(&cli))
+    };
+    let device = Default::default();
+    println!("run folder: {}", run_dir.display());
+    let trainer = Trainer::<Backend>::new(config, &run_dir, cli.resume, device)?;
+    let mut progress = Bar::new(cli.quiet);
+    let summary = trainer.run(&mut progress)?;
+    progress.bar.finish_and_clear();
+    println!(
+        "trained {} steps in {:.1} min ({} non-finite steps skipped)",
+        summary.steps,
+        summary.seconds / 60.0,
+        summary.non_finite
+    );
+    if let Some(m) = summary.validation {
+        println!("validation: {}", metrics_line(&m));
+    }
+    println!(
+        "checkpoint: {}",
+        summary.run_dir.join(CHECKPOINT_DIR).display()
+    );
+    Ok(())
+}
+
+fn config_from(cli: &Cli) -> TrainConfig {
+    let mut c = TrainConfig::for_preset(cli.preset);
+    c.seed = cli.seed;
+    c.budget = budget(cli).unwrap_or(Budget::Minutes(30.0));
+    c.data = match &cli.data {
+        Some(data) => DataSource::Dir {
+            path: data.clone(),
+            format: cli.format.clone(),
+            val: cli.val.clone(),
+        },
+        None => DataSource::Synthetic {
+            train: cli.train_sequences,
+            val: cli.val_sequences,
+            frames: cli.frames,
+            seed: omnitrack_data::synth::DEFAULT_SEED,
+        },
+    };
+    if let Some(lr) = cli.lr {
+        c.schedule.base_lr = lr;
+    }
+    if let Some(n) = cli.clip_len {
+        c.clip_len = n;
+    }
+    if let Some(n) = cli.checkpoint_every {
+        c.checkpoint_every = n.max(1);
+    }
+    if let Some(m) = cli.validate_every {
+        c.validate_every_minutes = m;
+    }
+    c.model.use_dssm &= !cli.no_dssm;
+    c.model.use_memory &= !cli.no_memory;
+    c.model.use_flexitrack &= !cli.no_flexitrack;
+    c.model.use_denoising &= !cli.no_denoising;
+    c
+}
+
+fn budget(cli: &Cli) -> Option<Budget> {
+    cli.max_steps
+        .map(Budget::Steps)
+        .or(cli.epochs.map(Budget::Epochs))
+        .or(cli.minutes.map(Budget::Minutes))
+}
+
+/// The run folder and configuration of a resumed run; a budget flag extends it.
+fn resumed(cli: &Cli) -> Result<(PathBuf, TrainConfig)> {
+    let run_dir = match &cli.out {
+        Some(dir) => dir.clone(),
+        None => latest_run(Path::new("runs"))?,
+    };
+    let state_path = run_dir.join(CHECKPOINT_DIR).join("state.json");
+    let state = read_state(&state_path)?;
+    let mut config: TrainConfig = serde_json::from_value(state.config).with_context(|| {
+        format!(
+            "{}: the run configuration cannot be read",
+            state_path.display()
+        )
+    })?;
+    if let Some(b) = budget(cli) {
+        config.budget = b;
+    }
+    Ok((run_dir, config))
+}
+
+fn latest_run(root: &Path) -> Result<PathBuf> {
+    let entries = std::fs::read_dir(root)
+        .with_context(|| format!("{}: no runs to resume", root.display()))?;
+    let newest = entries
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .filter_map(|p| {
+            let m = p
+                .join(CHECKPOINT_DIR)
+                .join("state.json")
+                .metadata()
+                .ok()?
+                .modified()
+                .ok()?;
+            Some((m, p))
+        })
+        .max();
+    match newest {
+        Some((_, p)) => Ok(p),
+        None => bail!("{}: no run with a checkpoint to resume", root.display()),
+    }
+}
+
+fn new_run_dir(cli: &Cli) -> PathBuf {
+    if let Some(dir) = &cli.out {
+        return dir.clone();
+    }
+    let secs = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    PathBuf::from("runs").join(format!("train-{secs}-{}", cli.preset))
+}
+
+fn metrics_line(m: &ValidationMetrics) -> String {
+    format!(
+        "HOTA {:.2}  DetA {:.2}  AssA {:.2}  IDF1 {:.2}  MOTA {:.2}",
+        100.0 * m.hota,
+        100.0 * m.deta,
+        100.0 * m.assa,
+        100.0 * m.idf1,
+        100.0 * m.mota
+    )
+}
+
+/// The progress bar: step, loss, it/s, ETA.
+struct Bar {
+    bar: ProgressBar,
+    quiet: bool,
+}
+
+impl Bar {
+    fn new(quiet: bool) -> Self {
+        let bar = if quiet {
+            ProgressBar::hidden()
+        } else {
+            ProgressBar::new(0)
+        };
+        let style = ProgressStyle::with_template("{bar:30} {pos}/{len} {msg} {per_sec} ETA {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar());
+        bar.set_style(style);
+        Self { bar, quiet }
+    }
+}
+
+impl Progress for Bar {
+    fn step(&mut self, step: u64, total: u64, stats: &ClipStats) {
+        self.bar.set_length(total);
+        self.bar.set_position(step);
+        self.bar.set_message(format!("loss {:.3}", stats.loss));
+    }
+
+    fn validated(&mut self, step: u64, metrics: &ValidationMetrics) {
+        self.bar
+            .println(format!("step {step}: {}", metrics_line(metrics)));
+        if self.quiet {
+            println!("step {step}: {}", metrics_line(metrics));
+        }
+    }
+
+    fn note(&mut self, message: &str) {
+        self.bar.println(message);
+    }
+}

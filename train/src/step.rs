@@ -1,0 +1,200 @@
+//! One training clip through the network (DESIGN §5): frames in order, frame t's matched
+//! outputs becoming frame t+1's FlexiTrack instances through the ExpertTrack Memory.
+//!
+//! Where the graph is cut: anchors carried to the next frame are detached (a box prior, as in
+//! the reference); the embeddings are not, so a frame's loss reaches the memory and the earlier
+//! frames of the clip through the FlexiTrack contents; the memory bank stores detached copies;
+//! nothing crosses a clip boundary (the feedback state is rebuilt per clip).
+
+use burn::prelude::*;
+use burn::tensor::backend::AutodiffBackend;
+use omnitrack_data::clip::{Clip, ClipFrame};
+use omnitrack_model::feedback::{FeedbackEntry, TrackFeedback};
+use omnitrack_model::omnitrack::{FrameInput, OmniTrack};
+use omnitrack_model::ops::selective_scan::SelectiveScanBackend;
+
+use crate::criterion::{CriterionConfig, FrameLoss, last_scores};
+use crate::loss::LossValues;
+use crate::targets::{FrameTargets, TrackKey};
+use crate::{Result, TrainError};
+
+/// Loss values of one clip, averaged over its frames, for the log.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ClipStats {
+    /// Total weighted loss.
+    pub loss: f64,
+    /// Learnable + FlexiTrack class term.
+    pub class: f64,
+    /// Learnable + FlexiTrack L1 term.
+    pub bbox: f64,
+    /// Learnable + FlexiTrack GIoU term.
+    pub giou: f64,
+    /// Denoising terms, summed.
+    pub denoising: f64,
+    /// Encoder proposal terms, summed.
+    pub proposals: f64,
+    /// FlexiTrack instances per frame.
+    pub tracks: f64,
+    /// Objects per frame.
+    pub objects: f64,
+}
+
+/// The objects carried from one frame to the next.
+struct Carry<B: Backend> {
+    keys: Vec<TrackKey>,
+    embeddings: Tensor<B, 2>,
+    boxes: Tensor<B, 2>,
+    confidences: Vec<f32>,
+}
+
+/// The mean loss over the frames of `clip` (with the graph for backward) and its statistics.
+pub fn clip_loss<B: AutodiffBackend + SelectiveScanBackend>(
+    model: &OmniTrack<B>,
+    criterion: &CriterionConfig,
+    clip: &Clip,
+    device: &B::Device,
+) -> Result<(Tensor<B, 1>, ClipStats)> {
+    let mut feedback = TrackFeedback::<B>::default();
+    let mut carry: Option<Carry<B>> = None;
+    let mut total = Tensor::<B, 1>::zeros([1], device);
+    let mut stats = ClipStats::default();
+    for (t, frame) in clip.frames.iter().enumerate() {
+        let targets = FrameTargets::from_frame(frame);
+        let (tracks, keys) = track_queries(model, &mut feedback, carry.take(), t as u64)?;
+        let image = image_tensor::<B>(frame, clip.height, clip.width, device)?;
+        let denoising = model.denoising_queries(boxes_tensor(&targets, device), &targets.labels);
+        let output = model
+            .forward(FrameInput {
+                image,
+                tracks,
+                denoising,
+            })
+            .map_err(|e| TrainError::InvalidInput(e.to_string()))?;
+        let loss = criterion.frame_loss(&output, &targets, &keys)?;
+        accumulate(&mut stats, &loss, keys.len(), targets.len());
+        carry = next_carry(&output, &loss);
+        total = total + loss.total;
+    }
+    let frames = clip.frames.len().max(1) as f64;
+    scale(&mut stats, 1.0 / frames);
+    Ok((total / frames, stats))
+}
+
+fn track_queries<B: AutodiffBackend + SelectiveScanBackend>(
+    model: &OmniTrack<B>,
+    feedback: &mut TrackFeedback<B>,
+    carry: Option<Carry<B>>,
+    frame: u64,
+) -> Result<(
+    Option<omnitrack_model::instances::TrackQueries<B>>,
+    Vec<TrackKey>,
+)> {
+    let Some(carry) = carry.filter(|c| model.uses_flexitrack() && !c.keys.is_empty()) else {
+        return Ok((None, vec![]));
+    };
+    let entries: Vec<FeedbackEntry> = carry
+        .keys
+        .iter()
+        .zip(&carry.confidences)
+        .map(|(k, &confidence)| FeedbackEntry {
+            id: key_id(*k),
+            observed: true,
+            confidence,
+        })
+        .collect();
+    let content = feedback
+        .next_contents(model.memory.as_ref(), &entries, carry.embeddings, frame)
+        .map_err(|e| TrainError::InvalidInput(e.to_string()))?;
+    Ok((
+        Some(model.track_queries(content, carry.boxes, true)),
+        carry.keys,
+    ))
+}
+
+/// A memory-bank id for an identity key (clones get the high bit).
+fn key_id(key: TrackKey) -> u64 {
+    (key.id & !(1 << 63)) | (u64::from(key.clone) << 63)
+}
+
+fn next_carry<B: AutodiffBackend>(
+    output: &omnitrack_model::omnitrack::FrameOutput<B>,
+    loss: &FrameLoss<B>,
+) -> Option<Carry<B>> {
+    if loss.carried.is_empty() {
+        return None;
+    }
+    let device = output.hidden.device();
+    let queries: Vec<i64> = loss.carried.iter().map(|c| c.query as i64).collect();
+    let index =
+        Tensor::<B, 1, Int>::from_data(TensorData::new(queries, [loss.carried.len()]), &device);
+    let hidden: Tensor<B, 2> = output.hidden.clone().squeeze_dim(0);
+    let boxes: Tensor<B, 2> = output.last().boxes.clone().squeeze_dim(0);
+    let scores = last_scores(output).detach().select(0, index.clone());
+    Some(Carry {
+        keys: loss.carried.iter().map(|c| c.key).collect(),
+        embeddings: hidden.select(0, index.clone()),
+        boxes: boxes.select(0, index).detach(),
+        confidences: scores
+            .into_data()
+            .convert::<f32>()
+            .to_vec()
+            .unwrap_or_default(),
+    })
+}
+
+/// `[1, 3, H, W]` from a prepared frame.
+pub fn image_tensor<B: Backend>(
+    frame: &ClipFrame,
+    height: usize,
+    width: usize,
+    device: &B::Device,
+) -> Result<Tensor<B, 4>> {
+    if frame.image.len() != 3 * height * width {
+        return Err(TrainError::InvalidInput(format!(
+            "frame {} has {} values, expected 3×{height}×{width}",
+            frame.number,
+            frame.image.len()
+        )));
+    }
+    Ok(Tensor::from_data(
+        TensorData::new(frame.image.clone(), [1, 3, height, width]),
+        device,
+    ))
+}
+
+fn boxes_tensor<B: Backend>(targets: &FrameTargets, device: &B::Device) -> Tensor<B, 2> {
+    let flat: Vec<f32> = targets.boxes.iter().flatten().copied().collect();
+    Tensor::from_data(TensorData::new(flat, [targets.len(), 4]), device)
+}
+
+fn accumulate<B: Backend>(
+    stats: &mut ClipStats,
+    loss: &FrameLoss<B>,
+    tracks: usize,
+    objects: usize,
+) {
+    let sum = |v: &LossValues| v.class + v.bbox + v.giou;
+    stats.loss += loss.total.clone().into_scalar().elem::<f64>();
+    stats.class += loss.matched.class;
+    stats.bbox += loss.matched.bbox;
+    stats.giou += loss.matched.giou;
+    stats.denoising += sum(&loss.denoising);
+    stats.proposals += sum(&loss.proposals);
+    stats.tracks += tracks as f64;
+    stats.objects += objects as f64;
+}
+
+fn scale(stats: &mut ClipStats, f: f64) {
+    for v in [
+        &mut stats.loss,
+        &mut stats.class,
+        &mut stats.bbox,
+        &mut stats.giou,
+        &mut stats.denoising,
+        &mut stats.proposals,
+        &mut stats.tracks,
+        &mut stats.objects,
+    ] {
+        *v *= f;
+    }
+}

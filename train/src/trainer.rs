@@ -1,0 +1,372 @@
+//! The training loop (DESIGN §5): clips in order from the seeded clip loader, one AdamW update
+//! per clip, checkpoints, logs, periodic validation and the wall-clock budget.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use burn::module::AutodiffModule;
+use burn::optim::Optimizer;
+use burn::prelude::*;
+use burn::tensor::backend::AutodiffBackend;
+use omnitrack_data::clip::ClipLoader;
+use omnitrack_data::rng::mix64;
+use omnitrack_infer::Mode;
+use omnitrack_model::omnitrack::OmniTrack;
+use omnitrack_model::ops::selective_scan::SelectiveScanBackend;
+
+use crate::checkpoint::{self, NonFiniteCounters, TrainState};
+use crate::config::{Budget, TrainConfig};
+use crate::data::RunData;
+use crate::log::{CsvLog, LogTable, VALIDATION_COLUMNS, ValidationMetrics};
+use crate::optim::{self, TrainOptimizer};
+use crate::plot::{Curves, plot_curves};
+use crate::schedule::{Schedule, fit_to_budget};
+use crate::step::{ClipStats, clip_loss};
+use crate::validation::validate;
+use crate::{Result, TrainError};
+
+/// Columns of the training log after `step`.
+pub const TRAIN_COLUMNS: [&str; 11] = [
+    "lr",
+    "loss",
+    "class",
+    "bbox",
+    "giou",
+    "denoising",
+    "proposals",
+    "grad_norm",
+    "tracks",
+    "objects",
+    "seconds",
+];
+
+/// Steps measured before a wall-clock budget fixes the schedule's length.
+const PROBE_STEPS: u64 = 20;
+
+/// What the caller sees of each step and validation.
+pub trait Progress {
+    /// After a step (or a skipped one, `stats.loss` non-finite).
+    fn step(&mut self, step: u64, total: u64, stats: &ClipStats);
+    /// After a validation.
+    fn validated(&mut self, step: u64, metrics: &ValidationMetrics);
+    /// A one-line notice.
+    fn note(&mut self, message: &str);
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunSummary {
+    /// Steps done.
+    pub steps: u64,
+    /// The last validation.
+    pub validation: Option<ValidationMetrics>,
+    /// Skipped non-finite steps.
+    pub non_finite: u64,
+    /// Wall-clock seconds of this invocation.
+    pub seconds: f64,
+    /// The run folder.
+    pub run_dir: PathBuf,
+}
+
+/// A run in progress.
+pub struct Trainer<B: AutodiffBackend> {
+    config: TrainConfig,
+    device: B::Device,
+    run_dir: PathBuf,
+    model: OmniTrack<B>,
+    optim: TrainOptimizer<B>,
+    state: TrainState,
+    data: RunData,
+    loader: ClipLoader,
+    train_log: CsvLog,
+    val_log: CsvLog,
+    started: Instant,
+    /// Wall-clock seconds spent in earlier invocations (a resumed run keeps its budget).
+    seconds_before: f64,
+    last_validation: Option<(f64, ValidationMetrics)>,
+}
+
+impl<B> Trainer<B>
+where
+    B: AutodiffBackend + SelectiveScanBackend,
+    B::InnerBackend: SelectiveScanBackend,
+{
+    /// Starts a new run in `run_dir`, or resumes the one there.
+    pub fn new(
+        config: TrainConfig,
+        run_dir: &Path,
+        resume: bool,
+        device: B::Device,
+    ) -> Result<Self> {
+        std::fs::create_dir_all(run_dir).map_err(|e| TrainError::io(run_dir, e))?;
+        B::seed(&device, config.seed);
+        let mut model = config.model.init::<B>(&device)?;
+        let mut optim = config.optim.init::<B>();
+        let mut state = fresh_state(&config)?;
+        if resume {
+            let loaded = checkpoint::load::<B, OmniTrack<B>, TrainOptimizer<B>>(run_dir, &device)?;
+            model = model.load_record(loaded.model);
+            optim = optim.load_record(loaded.optimizer);
+            state = loaded.state;
+        }
+        let data = RunData::prepare(&config.data, run_dir)?;
+        if data.train.is_empty() {
+            return Err(TrainError::InvalidInput("no training sequence".into()));
+        }
+        if let (Budget::Epochs(epochs), false) = (config.budget, resume) {
+            let frames: usize = data.train.iter().map(|s| s.len()).sum();
+            let total = (epochs * (frames / config.clip_len.max(1)) as u64)
+                .max(config.schedule.warmup_steps + 1);
+            state.schedule = Schedule::new(config.schedule, total)?;
+        }
+        let loader = ClipLoader::new(
+            Arc::new(data.train.clone()),
+            &config.clip_config(),
+            sampler_position(&state),
+        )?;
+        let (train_log, val_log) = open_logs(run_dir, resume, state.step)?;
+        let seconds_before = state
+            .config
+            .get("seconds")
+            .and_then(|v| v.as_f64())
+            .unwrap_or(0.0);
+        Ok(Self {
+            config,
+            device,
+            run_dir: run_dir.to_path_buf(),
+            model,
+            optim,
+            state,
+            data,
+            loader,
+            train_log,
+            val_log,
+            started: Instant::now(),
+            seconds_before,
+            last_validation: None,
+        })
+    }
+
+    /// Trains until the budget is spent, validating and checkpointing on the way, and ends with
+    /// a checkpoint and a validation.
+    pub fn run(mut self, progress: &mut dyn Progress) -> Result<RunSummary> {
+        let mut last_val = self.elapsed();
+        while !self.finished() {
+            self.train_step(progress)?;
+            if self.state.step % self.config.checkpoint_every == 0 {
+                self.save()?;
+            }
+            if self.elapsed() - last_val >= self.config.validate_every_minutes * 60.0
+                && !self.finished()
+            {
+                self.validate(progress)?;
+                last_val = self.elapsed();
+                self.refit_schedule();
+            }
+        }
+        self.save()?;
+        self.validate(progress)?;
+        self.save()?;
+        Ok(RunSummary {
+            steps: self.state.step,
+            validation: self.last_validation.map(|v| v.1),
+            non_finite: self.state.non_finite.total,
+            seconds: self.started.elapsed().as_secs_f64(),
+            run_dir: self.run_dir.clone(),
+        })
+    }
+
+    fn train_step(&mut self, progress: &mut dyn Progress) -> Result<()> {
+        let t0 = Instant::now();
+        let clip = self.loader.next_clip()?;
+        B::seed(&self.device, step_seed(self.config.seed, self.state.step));
+        let (loss, mut stats) =
+            clip_loss(&self.model, &self.config.criterion, &clip, &self.device)?;
+        let step = self.state.step;
+        let lr = self.state.schedule.lr_at(step);
+        let mut grad_norm = f64::NAN;
+        if stats.loss.is_finite() {
+            let grads = loss.backward();
+            let model = self.model.clone();
+            let backbone_lr = self.state.schedule.backbone_lr_at(step);
+            let (model, norm) = optim::apply(
+                &self.config.optim,
+                &mut self.optim,
+                model,
+                grads,
+                lr,
+                backbone_lr,
+            );
+            self.model = model;
+            grad_norm = norm;
+            self.state.non_finite.consecutive = 0;
+        } else {
+            self.state.non_finite.total += 1;
+            self.state.non_finite.consecutive += 1;
+        }
+        self.state.step += 1;
+        self.state.sampler = serde_json::json!({ "position": self.loader.position() });
+        let seconds = t0.elapsed().as_secs_f64();
+        self.train_log
+            .append(step, &log_row(lr, &stats, grad_norm, seconds))?;
+        stats.loss = if grad_norm.is_nan() {
+            f64::NAN
+        } else {
+            stats.loss
+        };
+        progress.step(self.state.step, self.state.schedule.total_steps, &stats);
+        if self.state.non_finite.consecutive > self.config.max_non_finite {
+            return Err(TrainError::NonFinite {
+                consecutive: self.state.non_finite.consecutive,
+                run_dir: self.run_dir.clone(),
+            });
+        }
+        if self.state.step == PROBE_STEPS {
+            self.refit_schedule();
+        }
+        Ok(())
+    }
+
+    /// With a wall-clock budget, sets the schedule's length from the time per step so far.
+    fn refit_schedule(&mut self) {
+        let Budget::Minutes(minutes) = self.config.budget else {
+            return;
+        };
+        let done = self.state.step.max(1);
+        let per_step = self.elapsed() / done as f64;
+        let left = (minutes - self.elapsed() / 60.0).max(0.0);
+        if let Ok(more) = fit_to_budget(left, per_step) {
+            let total = (done + more).max(self.state.schedule.config.warmup_steps + 1);
+            if let Ok(s) = Schedule::new(self.state.schedule.config, total) {
+                self.state.schedule = s;
+            }
+        }
+    }
+
+    fn finished(&self) -> bool {
+        match self.config.budget {
+            Budget::Steps(n) => self.state.step >= n,
+            Budget::Epochs(_) => self.state.step >= self.state.schedule.total_steps,
+            Budget::Minutes(m) => self.elapsed() >= m * 60.0,
+        }
+    }
+
+    fn elapsed(&self) -> f64 {
+        self.seconds_before + self.started.elapsed().as_secs_f64()
+    }
+
+    fn save(&mut self) -> Result<()> {
+        self.state.config["seconds"] = serde_json::json!(self.elapsed());
+        checkpoint::save::<B, _, _>(&self.run_dir, &self.model, &self.optim, &self.state)?;
+        Ok(())
+    }
+
+    fn validate(&mut self, progress: &mut dyn Progress) -> Result<()> {
+        if self.data.val.is_empty() {
+            return Ok(());
+        }
+        let out = self
+            .run_dir
+            .join("val")
+            .join(format!("step-{:07}", self.state.step));
+        let summary = validate(
+            self.model.valid(),
+            self.config.extend_fraction,
+            &self.device,
+            &self.data,
+            Mode::Auto,
+            &out,
+        )?;
+        let metrics = ValidationMetrics {
+            hota: summary.hota,
+            deta: summary.det_a,
+            assa: summary.ass_a,
+            idf1: summary.idf1,
+            mota: summary.mota,
+        };
+        self.val_log.append(self.state.step, &metrics.values())?;
+        self.last_validation = Some((self.elapsed(), metrics));
+        progress.validated(self.state.step, &metrics);
+        self.plot()
+    }
+
+    fn plot(&self) -> Result<()> {
+        let train = LogTable::read(self.train_log.path())?;
+        let validation = LogTable::read(self.val_log.path())?;
+        plot_curves(
+            &self.run_dir.join("curves.svg"),
+            Curves {
+                train: &train,
+                loss_column: "loss",
+                validation: &validation,
+            },
+        )
+    }
+}
+
+fn fresh_state(config: &TrainConfig) -> Result<TrainState> {
+    let total = match config.budget {
+        Budget::Steps(n) => n,
+        // Refitted after the probe steps.
+        Budget::Minutes(_) => 100_000,
+        // Set from the data's size once it is loaded.
+        Budget::Epochs(_) => 0,
+    };
+    let total = total.max(config.schedule.warmup_steps + 1);
+    Ok(TrainState {
+        step: 0,
+        epoch: 0,
+        rng_state: vec![config.seed],
+        sampler: serde_json::json!({ "position": 0 }),
+        schedule: Schedule::new(config.schedule, total)?,
+        non_finite: NonFiniteCounters::default(),
+        config: serde_json::to_value(config)
+            .map_err(|e| TrainError::InvalidInput(e.to_string()))?,
+    })
+}
+
+fn sampler_position(state: &TrainState) -> u64 {
+    state
+        .sampler
+        .get("position")
+        .and_then(|v| v.as_u64())
+        .unwrap_or(0)
+}
+
+fn open_logs(run_dir: &Path, resume: bool, step: u64) -> Result<(CsvLog, CsvLog)> {
+    let train = run_dir.join("train.csv");
+    let val = run_dir.join("val.csv");
+    if resume {
+        // Rows of steps after the checkpoint are redone; validation rows at the checkpoint's step stay.
+        let train_log = CsvLog::resume(&train, &TRAIN_COLUMNS, step.saturating_sub(1))?;
+        Ok((train_log, CsvLog::resume(&val, &VALIDATION_COLUMNS, step)?))
+    } else {
+        Ok((
+            CsvLog::create(&train, &TRAIN_COLUMNS)?,
+            CsvLog::create(&val, &VALIDATION_COLUMNS)?,
+        ))
+    }
+}
+
+/// The backend seed of a step: a pure function of the run seed and the step, so a resumed run
+/// draws the same noise.
+fn step_seed(seed: u64, step: u64) -> u64 {
+    mix64(seed ^ step.wrapping_mul(0x9E37_79B9_7F4A_7C15))
+}
+
+fn log_row(lr: f64, s: &ClipStats, grad_norm: f64, seconds: f64) -> Vec<f64> {
+    vec![
+        lr,
+        s.loss,
+        s.class,
+        s.bbox,
+        s.giou,
+        s.denoising,
+        s.proposals,
+        grad_norm,
+        s.tracks,
+        s.objects,
+        seconds,
+    ]
+}

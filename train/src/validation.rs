@@ -1,0 +1,47 @@
+//! Validation with the real metrics: the network tracks the held-out sequences through the
+//! Tracklet Management exactly as `infer` does, and `eval` scores the result files.
+
+use std::path::Path;
+
+use omnitrack_eval::{Format as EvalFormat, Options, Summary, evaluate_dirs};
+use omnitrack_infer::network::NetworkTracker;
+use omnitrack_infer::pipeline::track_dataset;
+use omnitrack_infer::{ManagerConfig, Mode};
+use omnitrack_model::omnitrack::OmniTrack;
+use omnitrack_model::ops::selective_scan::SelectiveScanBackend;
+
+use crate::Result;
+use crate::data::RunData;
+
+/// Tracks `data.val` with `model` in `mode`, writes the results to `out_dir` and scores them.
+pub fn validate<B: SelectiveScanBackend>(
+    model: OmniTrack<B>,
+    extend_fraction: f64,
+    device: &B::Device,
+    data: &RunData,
+    mode: Mode,
+    out_dir: &Path,
+) -> Result<Summary> {
+    let mut tracker = NetworkTracker::new(model, extend_fraction, device.clone());
+    track_dataset(
+        &mut tracker,
+        &data.val,
+        &ManagerConfig::default(),
+        mode,
+        out_dir,
+        data.format,
+        &mut |_| Ok(()),
+    )?;
+    let options = Options {
+        format: match data.format {
+            omnitrack_data::dataset::Format::Mot => EvalFormat::Mot,
+            omnitrack_data::dataset::Format::Jrdb => EvalFormat::Jrdb,
+        },
+        preproc: None,
+        seqs: data.val.iter().map(|s| s.name.clone()).collect(),
+        threads: 2,
+    };
+    Ok(evaluate_dirs(&data.val_root, out_dir, &options)?
+        .combined
+        .summary())
+}

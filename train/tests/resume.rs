@@ -1,0 +1,103 @@
+//! A run killed (SIGKILL) after a checkpoint and resumed with `--resume` continues exactly: its
+//! losses for the remaining steps equal those of an uninterrupted run.
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+const STEPS: &str = "16";
+
+fn train(out: &Path) -> Command {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_train"));
+    cmd.args([
+        "--preset",
+        "tiny",
+        "--max-steps",
+        STEPS,
+        "--checkpoint-every",
+        "4",
+        "--train-sequences",
+        "1",
+        "--val-sequences",
+        "0",
+        "--frames",
+        "24",
+        "--quiet",
+        "--out",
+    ])
+    .arg(out)
+    .stdout(Stdio::null())
+    .stderr(Stdio::piped());
+    cmd
+}
+
+/// `(step, loss)` of every row of a run's training log.
+fn losses(run: &Path) -> Vec<(u64, f64)> {
+    let text = std::fs::read_to_string(run.join("train.csv")).unwrap();
+    text.lines()
+        .skip(1)
+        .map(|l| {
+            let mut f = l.split(',');
+            let step = f.next().unwrap().parse().unwrap();
+            let _lr = f.next();
+            (step, f.next().unwrap().parse().unwrap())
+        })
+        .collect()
+}
+
+fn checkpoint_step(run: &Path) -> Option<u64> {
+    let text = std::fs::read_to_string(run.join("checkpoint/state.json")).ok()?;
+    let value: serde_json::Value = serde_json::from_str(&text).ok()?;
+    value.get("step")?.as_u64()
+}
+
+#[test]
+fn a_killed_run_resumes_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let whole = dir.path().join("whole");
+    let status = train(&whole).status().unwrap();
+    assert!(status.success());
+    let reference = losses(&whole);
+    assert_eq!(reference.len(), 16);
+
+    let killed = dir.path().join("killed");
+    let mut child = train(&killed).spawn().unwrap();
+    let start = Instant::now();
+    while checkpoint_step(&killed).is_none_or(|s| s < 4) {
+        assert!(
+            start.elapsed() < Duration::from_secs(300),
+            "no checkpoint written"
+        );
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the run ended before it could be killed"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap(); // SIGKILL on Unix
+    child.wait().unwrap();
+    let resumed_from = checkpoint_step(&killed).unwrap();
+    assert!(resumed_from < 16, "killed after the end");
+
+    let mut resume = train(&killed);
+    resume.arg("--resume");
+    let out = resume.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let resumed = losses(&killed);
+    assert_eq!(
+        resumed.len(),
+        16,
+        "one row per step after resuming: {resumed:?}"
+    );
+    for ((s1, a), (s2, b)) in reference.iter().zip(&resumed) {
+        assert_eq!(s1, s2);
+        assert!(
+            (a - b).abs() <= 1e-5 * a.abs().max(1.0),
+            "step {s1}: {a} vs {b} (resumed from {resumed_from})"
+        );
+    }
+}
