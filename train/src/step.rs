@@ -134,11 +134,16 @@ fn next_carry<B: AutodiffBackend>(
         keys: loss.carried.iter().map(|c| c.key).collect(),
         embeddings: hidden.select(0, index.clone()),
         boxes: boxes.select(0, index).detach(),
+        // A diverged network gives NaN scores; its loss is NaN too and the step is skipped, so
+        // the memory only needs a valid number here.
         confidences: scores
             .into_data()
             .convert::<f32>()
             .to_vec()
-            .unwrap_or_default(),
+            .unwrap_or_default()
+            .into_iter()
+            .map(|c: f32| if c.is_finite() { c } else { 0.0 })
+            .collect(),
     })
 }
 

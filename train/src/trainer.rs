@@ -216,7 +216,7 @@ where
             stats.loss
         };
         progress.step(self.state.step, self.state.schedule.total_steps, &stats);
-        if self.state.non_finite.consecutive > self.config.max_non_finite {
+        if self.state.non_finite.consecutive >= self.config.max_non_finite {
             return Err(TrainError::NonFinite {
                 consecutive: self.state.non_finite.consecutive,
                 run_dir: self.run_dir.clone(),

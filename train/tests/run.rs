@@ -1,5 +1,6 @@
-//! A run killed (SIGKILL) after a checkpoint and resumed with `--resume` continues exactly: its
-//! losses for the remaining steps equal those of an uninterrupted run.
+//! The `train` binary end to end on the tiny preset: a run killed (SIGKILL) after a checkpoint
+//! and resumed with `--resume` continues exactly, and a diverging run stops on non-finite losses
+//! with a clear message and its last checkpoint intact.
 
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -8,12 +9,16 @@ use std::time::{Duration, Instant};
 const STEPS: &str = "16";
 
 fn train(out: &Path) -> Command {
+    train_steps(out, STEPS)
+}
+
+fn train_steps(out: &Path, steps: &str) -> Command {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_train"));
     cmd.args([
         "--preset",
         "tiny",
         "--max-steps",
-        STEPS,
+        steps,
         "--checkpoint-every",
         "4",
         "--train-sequences",
@@ -100,4 +105,30 @@ fn a_killed_run_resumes_exactly() {
             "step {s1}: {a} vs {b} (resumed from {resumed_from})"
         );
     }
+}
+
+#[test]
+fn a_diverging_run_stops_with_its_checkpoint_intact() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("diverging");
+    // A learning rate of 1e30 blows the weights up after the first update.
+    let out = train_steps(&run, "200")
+        .args(["--lr", "1e30"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("non-finite loss") && stderr.contains("last good checkpoint"),
+        "{stderr}"
+    );
+    assert_eq!(stderr.lines().count(), 1, "one clear line: {stderr}");
+    let rows = losses(&run);
+    assert!(rows.len() < 200);
+    assert!(
+        rows.iter().rev().take(20).all(|(_, l)| !l.is_finite()),
+        "{rows:?}"
+    );
+    // The checkpoint on disk is a complete one that a resume can read.
+    assert!(checkpoint_step(&run).is_some());
 }
