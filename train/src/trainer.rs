@@ -84,7 +84,8 @@ pub struct Trainer<B: AutodiffBackend> {
     started: Instant,
     /// Wall-clock seconds spent in earlier invocations (a resumed run keeps its budget).
     seconds_before: f64,
-    last_validation: Option<(f64, ValidationMetrics)>,
+    /// Step and metrics of the latest validation.
+    last_validation: Option<(u64, ValidationMetrics)>,
 }
 
 impl<B> Trainer<B>
@@ -165,8 +166,9 @@ where
                 self.refit_schedule();
             }
         }
-        self.save()?;
-        self.validate(progress)?;
+        if self.last_validation.map(|v| v.0) != Some(self.state.step) {
+            self.validate(progress)?;
+        }
         self.save()?;
         Ok(RunSummary {
             steps: self.state.step,
@@ -286,7 +288,7 @@ where
             mota: summary.mota,
         };
         self.val_log.append(self.state.step, &metrics.values())?;
-        self.last_validation = Some((self.elapsed(), metrics));
+        self.last_validation = Some((self.state.step, metrics));
         progress.validated(self.state.step, &metrics);
         self.plot()
     }
