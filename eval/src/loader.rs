@@ -23,6 +23,16 @@ pub enum Format {
     Jrdb,
 }
 
+impl From<omnitrack_data::dataset::Format> for Format {
+    /// The evaluation layout of a data set read in this layout.
+    fn from(format: omnitrack_data::dataset::Format) -> Self {
+        match format {
+            omnitrack_data::dataset::Format::Mot => Self::Mot,
+            omnitrack_data::dataset::Format::Jrdb => Self::Jrdb,
+        }
+    }
+}
+
 /// What to evaluate and how.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Options {

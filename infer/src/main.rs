@@ -206,10 +206,7 @@ fn evaluate(input: &Input, out: &Path) -> Result<()> {
         return Ok(());
     }
     let options = omnitrack_eval::Options {
-        format: match input.format {
-            Format::Mot => omnitrack_eval::Format::Mot,
-            Format::Jrdb => omnitrack_eval::Format::Jrdb,
-        },
+        format: input.format.into(),
         preproc: None,
         seqs: input.sequences.iter().map(|s| s.name.clone()).collect(),
         threads: std::thread::available_parallelism().map_or(1, |n| n.get()),

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use omnitrack_eval::{Format as EvalFormat, Options, Summary, evaluate_dirs};
+use omnitrack_eval::{Options, Summary, evaluate_dirs};
 use omnitrack_infer::network::NetworkTracker;
 use omnitrack_infer::pipeline::track_dataset;
 use omnitrack_infer::{ManagerConfig, Mode};
@@ -33,10 +33,7 @@ pub fn validate<B: SelectiveScanBackend>(
         &mut |_| Ok(()),
     )?;
     let options = Options {
-        format: match data.format {
-            omnitrack_data::dataset::Format::Mot => EvalFormat::Mot,
-            omnitrack_data::dataset::Format::Jrdb => EvalFormat::Jrdb,
-        },
+        format: data.format.into(),
         preproc: None,
         seqs: data.val.iter().map(|s| s.name.clone()).collect(),
         threads: 2,
