@@ -16,7 +16,7 @@ use omnitrack_data::clip::{AugmentConfig, ClipConfig, prepare_frame};
 use omnitrack_model::feedback::{FeedbackEntry, TrackFeedback};
 use omnitrack_model::instances::TrackQueries;
 use omnitrack_model::omnitrack::{FrameInput, FrameOutput, OmniTrack, OmniTrackConfig};
-use omnitrack_model::ops::selective_scan::SelectiveScanBackend;
+use omnitrack_model::ops::TrackerBackend;
 use serde::Deserialize;
 
 use crate::decoder::{DecoderOutput, FrameOutputs};
@@ -57,7 +57,7 @@ pub struct NetworkTracker<B: Backend> {
     height: f64,
 }
 
-impl<B: SelectiveScanBackend> NetworkTracker<B> {
+impl<B: TrackerBackend> NetworkTracker<B> {
     /// Wraps a network whose frames are extended by `extend_fraction` of their width.
     pub fn new(model: OmniTrack<B>, extend_fraction: f64, device: B::Device) -> Self {
         let [h, w] = model.input_size();
@@ -149,7 +149,7 @@ impl<B: SelectiveScanBackend> NetworkTracker<B> {
     }
 }
 
-impl<B: SelectiveScanBackend> FrameModel for NetworkTracker<B> {
+impl<B: TrackerBackend> FrameModel for NetworkTracker<B> {
     fn begin_sequence(&mut self, width: u32, height: u32) -> Result<()> {
         self.feedback.reset();
         self.frame = 0;
@@ -220,7 +220,7 @@ pub fn load(checkpoint: &Path) -> Result<Box<dyn FrameModel>> {
 }
 
 /// Loads a checkpoint folder's network on any backend.
-pub fn load_tracker<B: SelectiveScanBackend>(
+pub fn load_tracker<B: TrackerBackend>(
     checkpoint: &Path,
     device: &B::Device,
 ) -> Result<NetworkTracker<B>> {

@@ -16,7 +16,7 @@ use crate::instances::{
     QueryLayout, QuerySelection, QuerySelectionConfig, TrackQueries,
 };
 use crate::memory::{ExpertTrackMemory, ExpertTrackMemoryConfig};
-use crate::ops::selective_scan::SelectiveScanBackend;
+use crate::ops::TrackerBackend;
 use crate::transformer::{
     DeformableDecoder, DeformableDecoderConfig, DeformableEncoder, DeformableEncoderConfig,
     LayerPrediction,
@@ -287,7 +287,7 @@ impl<B: Backend> OmniTrack<B> {
     }
 }
 
-impl<B: SelectiveScanBackend> OmniTrack<B> {
+impl<B: TrackerBackend> OmniTrack<B> {
     /// Runs the network on one frame.
     pub fn forward(&self, input: FrameInput<B>) -> Result<FrameOutput<B>, ModelError> {
         self.check_image(&input.image)?;
@@ -409,7 +409,7 @@ mod tests {
         }
     }
 
-    fn frame<B: SelectiveScanBackend>(
+    fn frame<B: TrackerBackend>(
         model: &OmniTrack<B>,
         x: &Inputs,
         denoising: bool,
@@ -429,7 +429,7 @@ mod tests {
         }
     }
 
-    fn tiny<B: SelectiveScanBackend>() -> OmniTrack<B> {
+    fn tiny<B: TrackerBackend>() -> OmniTrack<B> {
         Preset::Tiny
             .config()
             .init::<B>(&Default::default())
@@ -600,7 +600,7 @@ mod tests {
     }
 
     /// Runs the tiny preset with the same weights and inputs on NdArray and on `B`.
-    fn assert_backend_matches_ndarray<B: SelectiveScanBackend>(seed: u64, tolerance: f64) {
+    fn assert_backend_matches_ndarray<B: TrackerBackend>(seed: u64, tolerance: f64) {
         let reference = tiny::<NdArray>();
         let mut other = tiny::<B>();
         copy_weights::<NdArray, B, _, _>(&reference, &mut other);

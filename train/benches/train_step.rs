@@ -13,13 +13,13 @@ use burn::backend::{Autodiff, Flex, NdArray};
 use burn::tensor::backend::AutodiffBackend;
 use omnitrack_data::clip::ClipLoader;
 use omnitrack_data::synth::{DEFAULT_SEED, SynthConfig, SynthSequence, SynthSplit};
-use omnitrack_model::ops::selective_scan::SelectiveScanBackend;
+use omnitrack_model::ops::TrackerBackend;
 use omnitrack_model::preset::Preset;
 use omnitrack_train::config::TrainConfig;
 use omnitrack_train::optim;
 use omnitrack_train::step::clip_loss;
 
-fn bench<B: AutodiffBackend + SelectiveScanBackend>(
+fn bench<B: AutodiffBackend + TrackerBackend>(
     preset: Preset,
     steps: usize,
     name: &str,

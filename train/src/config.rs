@@ -91,9 +91,12 @@ impl TrainConfig {
     /// The defaults for a preset: synthetic data, 30 minutes.
     pub fn for_preset(preset: Preset) -> Self {
         let model = preset.config();
+        // Small: two-frame clips give more optimizer steps in a CPU budget, and 1e-3 reached a
+        // lower loss than 2e-4 in 25 minutes (README, "Training").
         let (clip_len, lr) = match preset {
             Preset::Tiny => (2, 2e-4),
-            Preset::Small | Preset::Paper => (3, 2e-4),
+            Preset::Small => (2, 1e-3),
+            Preset::Paper => (3, 2e-4),
         };
         Self {
             preset: preset.name().to_string(),

@@ -70,10 +70,10 @@ struct Cli {
     /// Seed of initialisation, noise and clip sampling.
     #[arg(long, default_value_t = 2025)]
     seed: u64,
-    /// Peak learning rate.
+    /// Peak learning rate (default: the preset's; 1e-3 for small, 2e-4 for tiny and paper).
     #[arg(long)]
     lr: Option<f64>,
-    /// Frames per training clip.
+    /// Frames per training clip (default: the preset's; 2 for small and tiny, 3 for paper).
     #[arg(long)]
     clip_len: Option<usize>,
     /// Steps between checkpoints.

@@ -11,7 +11,7 @@ use burn::tensor::backend::AutodiffBackend;
 use omnitrack_data::clip::{Clip, ClipFrame};
 use omnitrack_model::feedback::{FeedbackEntry, TrackFeedback};
 use omnitrack_model::omnitrack::{FrameInput, OmniTrack};
-use omnitrack_model::ops::selective_scan::SelectiveScanBackend;
+use omnitrack_model::ops::TrackerBackend;
 
 use crate::criterion::{CriterionConfig, FrameLoss, last_scores};
 use crate::loss::LossValues;
@@ -48,7 +48,7 @@ struct Carry<B: Backend> {
 }
 
 /// The mean loss over the frames of `clip` (with the graph for backward) and its statistics.
-pub fn clip_loss<B: AutodiffBackend + SelectiveScanBackend>(
+pub fn clip_loss<B: AutodiffBackend + TrackerBackend>(
     model: &OmniTrack<B>,
     criterion: &CriterionConfig,
     clip: &Clip,
@@ -80,7 +80,7 @@ pub fn clip_loss<B: AutodiffBackend + SelectiveScanBackend>(
     Ok((total / frames, stats))
 }
 
-fn track_queries<B: AutodiffBackend + SelectiveScanBackend>(
+fn track_queries<B: AutodiffBackend + TrackerBackend>(
     model: &OmniTrack<B>,
     feedback: &mut TrackFeedback<B>,
     carry: Option<Carry<B>>,

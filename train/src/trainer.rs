@@ -13,7 +13,7 @@ use omnitrack_data::clip::ClipLoader;
 use omnitrack_data::rng::mix64;
 use omnitrack_infer::Mode;
 use omnitrack_model::omnitrack::OmniTrack;
-use omnitrack_model::ops::selective_scan::SelectiveScanBackend;
+use omnitrack_model::ops::TrackerBackend;
 
 use crate::checkpoint::{self, NonFiniteCounters, TrainState};
 use crate::config::{Budget, TrainConfig};
@@ -90,8 +90,8 @@ pub struct Trainer<B: AutodiffBackend> {
 
 impl<B> Trainer<B>
 where
-    B: AutodiffBackend + SelectiveScanBackend,
-    B::InnerBackend: SelectiveScanBackend,
+    B: AutodiffBackend + TrackerBackend,
+    B::InnerBackend: TrackerBackend,
 {
     /// Starts a new run in `run_dir`, or resumes the one there.
     pub fn new(

@@ -8,13 +8,13 @@ use omnitrack_infer::network::NetworkTracker;
 use omnitrack_infer::pipeline::track_dataset;
 use omnitrack_infer::{ManagerConfig, Mode};
 use omnitrack_model::omnitrack::OmniTrack;
-use omnitrack_model::ops::selective_scan::SelectiveScanBackend;
+use omnitrack_model::ops::TrackerBackend;
 
 use crate::Result;
 use crate::data::RunData;
 
 /// Tracks `data.val` with `model` in `mode`, writes the results to `out_dir` and scores them.
-pub fn validate<B: SelectiveScanBackend>(
+pub fn validate<B: TrackerBackend>(
     model: OmniTrack<B>,
     extend_fraction: f64,
     device: &B::Device,

@@ -14,7 +14,7 @@ use super::distortion::{DistortionEstimator, DistortionEstimatorConfig};
 use super::fusion::{FeatureFusion, FeatureFusionConfig};
 use super::refinement::{DistortionAwareRefinement, DistortionAwareRefinementConfig};
 use super::s6::{DirectionalS6, DirectionalS6Config};
-use crate::ops::selective_scan::SelectiveScanBackend;
+use crate::ops::TrackerBackend;
 
 /// Configuration of a [`DynamicSsm`] block.
 #[derive(Config, Debug)]
@@ -75,7 +75,7 @@ impl DynamicSsmConfig {
     }
 }
 
-impl<B: SelectiveScanBackend> DynamicSsm<B> {
+impl<B: TrackerBackend> DynamicSsm<B> {
     /// # Shapes
     /// - input S: `[batch, channels, height, width]`
     /// - output F: `[batch, channels, height, width]`

@@ -4,7 +4,7 @@
 use burn::prelude::*;
 
 use super::dynamic_ssm::{DynamicSsm, DynamicSsmConfig};
-use crate::ops::selective_scan::SelectiveScanBackend;
+use crate::ops::TrackerBackend;
 
 /// Configuration of a [`DynamicSsmPlacement`].
 #[derive(Config, Debug)]
@@ -46,7 +46,7 @@ impl DynamicSsmPlacementConfig {
     }
 }
 
-impl<B: SelectiveScanBackend> DynamicSsmPlacement<B> {
+impl<B: TrackerBackend> DynamicSsmPlacement<B> {
     /// # Shapes
     /// - input and output: `[S3, S4, S5]`, level `i` `[batch, channels[i], height_i, width_i]`
     pub fn forward(&self, features: [Tensor<B, 4>; 3]) -> [Tensor<B, 4>; 3] {

@@ -3,6 +3,7 @@
 //! self-attention, deformable cross-attention into the encoder memory around each query's
 //! current box, and a feed-forward network, each followed by its own class and box heads.
 
+use crate::ops::bilinear_sampling::BilinearSamplingBackend;
 use burn::module::Initializer;
 use burn::nn::attention::{MhaInput, MultiHeadAttention, MultiHeadAttentionConfig};
 use burn::nn::{LayerNorm, LayerNormConfig, Linear};
@@ -114,7 +115,7 @@ pub struct DecoderLayer<B: Backend> {
     ffn: FeedForward<B>,
 }
 
-impl<B: Backend> DecoderLayer<B> {
+impl<B: BilinearSamplingBackend> DecoderLayer<B> {
     /// `x ← LN(x + SelfAttn(q = k = x + pos, v = x, mask))`,
     /// `x ← LN(x + MSDeformAttn(x + pos, boxes, memory))`, then the feed-forward sub-layer.
     ///
@@ -177,7 +178,7 @@ pub struct DeformableDecoder<B: Backend> {
     d_model: usize,
 }
 
-impl<B: Backend> DeformableDecoder<B> {
+impl<B: BilinearSamplingBackend> DeformableDecoder<B> {
     /// Decodes the queries against the encoder memory. Layer i refines its reference box as
     /// `box_i = σ(Δ_i + logit(ref_i))` and hands `box_i`, detached, to layer i + 1 as its
     /// reference.
@@ -292,7 +293,7 @@ mod tests {
         (jitter_params(encoder, 0.1), jitter_params(decoder, 0.1))
     }
 
-    fn run<B: Backend>(
+    fn run<B: BilinearSamplingBackend>(
         models: &(DeformableEncoder<B>, DeformableDecoder<B>),
         input: (Vec<Tensor<B, 4>>, Tensor<B, 3>, Tensor<B, 3>),
         mask: Option<Tensor<B, 2, Bool>>,

@@ -2,6 +2,7 @@
 //! reads, per head, `n_points` bilinear samples from each of `n_levels` value maps around its
 //! reference, at learned offsets, mixed by learned weights normalised over levels × points.
 
+use crate::ops::bilinear_sampling::BilinearSamplingBackend;
 use std::f64::consts::PI;
 
 use burn::module::{Initializer, Param};
@@ -101,7 +102,7 @@ pub struct MultiScaleDeformableAttention<B: Backend> {
     n_points: usize,
 }
 
-impl<B: Backend> MultiScaleDeformableAttention<B> {
+impl<B: BilinearSamplingBackend> MultiScaleDeformableAttention<B> {
     /// Attends from every query to the multi-level `value` tokens around its reference.
     ///
     /// # Shapes

@@ -2,6 +2,7 @@
 //! all levels attend to all levels around their own centre, in post-norm layers of deformable
 //! self-attention and a ReLU feed-forward network.
 
+use crate::ops::bilinear_sampling::BilinearSamplingBackend;
 use burn::module::{Initializer, Param};
 use burn::nn::{LayerNorm, LayerNormConfig};
 use burn::prelude::*;
@@ -80,7 +81,7 @@ pub struct EncoderLayer<B: Backend> {
     ffn: FeedForward<B>,
 }
 
-impl<B: Backend> EncoderLayer<B> {
+impl<B: BilinearSamplingBackend> EncoderLayer<B> {
     /// Applies the layer.
     ///
     /// # Shapes
@@ -126,7 +127,7 @@ pub struct DeformableEncoder<B: Backend> {
 /// Flattened tokens, positions and centres of the levels, with their layout.
 type Flattened<B> = (Tensor<B, 3>, Tensor<B, 3>, Tensor<B, 3>, LevelShapes);
 
-impl<B: Backend> DeformableEncoder<B> {
+impl<B: BilinearSamplingBackend> DeformableEncoder<B> {
     /// Encodes the feature levels (finest first, as S3, S4, S5).
     ///
     /// # Shapes

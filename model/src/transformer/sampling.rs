@@ -3,10 +3,12 @@
 //! align_corners=False)` (on the grid `2·u − 1`): the location `u ∈ [0, 1]` of a level of width
 //! W is the pixel coordinate `u·W − 0.5`, and corners outside the map contribute zero.
 //!
-//! Built from gathers (`select`) so that it runs and differentiates on every backend, with
-//! respect to both the values and the locations.
+//! The sampling itself is the custom op [`crate::ops::bilinear_sampling`] (fused on the CPU
+//! backends, with a hand-written backward); this module owns the level layout and the checks.
 
 use burn::prelude::*;
+
+use crate::ops::bilinear_sampling::{BilinearSamplingBackend, bilinear_sample, level_starts};
 
 use super::{TransformerError, check_shape};
 
@@ -21,15 +23,14 @@ pub struct LevelShapes {
 impl LevelShapes {
     /// Levels of the given `(h, w)` sizes, in order; each must be non-empty.
     pub fn new(sizes: Vec<(usize, usize)>) -> Result<Self, TransformerError> {
-        let mut starts = Vec::with_capacity(sizes.len());
-        let mut total = 0;
-        for (level, &(h, w)) in sizes.iter().enumerate() {
-            if h == 0 || w == 0 {
-                return Err(TransformerError::EmptyLevel { level, h, w });
-            }
-            starts.push(total);
-            total += h * w;
+        if let Some((level, &(h, w))) = sizes
+            .iter()
+            .enumerate()
+            .find(|(_, (h, w))| *h == 0 || *w == 0)
+        {
+            return Err(TransformerError::EmptyLevel { level, h, w });
         }
+        let starts = level_starts(&sizes);
         Ok(Self { sizes, starts })
     }
 
@@ -57,25 +58,6 @@ impl LevelShapes {
     pub fn total(&self) -> usize {
         self.sizes.iter().map(|(h, w)| h * w).sum()
     }
-
-    /// Per-level widths and heights as `[1, 1, L]` float tensors, for broadcasting.
-    fn extents<B: Backend>(&self, device: &B::Device) -> (Tensor<B, 3>, Tensor<B, 3>) {
-        let column = |f: fn(&(usize, usize)) -> usize| {
-            let values: Vec<f32> = self.sizes.iter().map(|s| f(s) as f32).collect();
-            Tensor::<B, 1>::from_floats(values.as_slice(), device).reshape([1, 1, self.len()])
-        };
-        (column(|s| s.1), column(|s| s.0))
-    }
-}
-
-/// One of the four neighbours of a sampling location on its level's pixel grid.
-struct Corner<B: Backend> {
-    /// Pixel column, `[N, M, L]` (whole numbers, possibly outside the map).
-    x: Tensor<B, 3>,
-    /// Pixel row, like `x`.
-    y: Tensor<B, 3>,
-    /// Bilinear weight, `[N, M, L]`.
-    weight: Tensor<B, 3>,
 }
 
 /// Samples every level of `value` at the locations `loc` by bilinear interpolation.
@@ -89,7 +71,7 @@ struct Corner<B: Backend> {
 /// - `loc`: `[N, M, L, 2]` with L = `shapes.len()`, `(x, y)` in the unit square (any value is
 ///   accepted; outside the map reads zeros)
 /// - returns `[N, M, L, C]`
-pub fn sample_levels<B: Backend>(
+pub fn sample_levels<B: BilinearSamplingBackend>(
     value: Tensor<B, 3>,
     shapes: &LevelShapes,
     loc: Tensor<B, 4>,
@@ -100,97 +82,12 @@ pub fn sample_levels<B: Backend>(
         &[n, s, c],
         &[None, Some(shapes.total()), None],
     )?;
-    let [_, m, l, _] = loc.dims();
     check_shape(
         "sampling locations",
         &loc.dims(),
         &[Some(n), None, Some(shapes.len()), Some(2)],
     )?;
-    let device = loc.device();
-    let (width, height) = shapes.extents::<B>(&device);
-    let x = loc.clone().slice(s![.., .., .., 0..1]).reshape([n, m, l]) * width.clone() - 0.5;
-    let y = loc.slice(s![.., .., .., 1..2]).reshape([n, m, l]) * height.clone() - 0.5;
-    let base = token_base::<B>(n, s, shapes, &device);
-    let table = value.reshape([n * s, c]);
-    let width = width.expand([n, m, l]);
-    let height = height.expand([n, m, l]);
-    let read = |corner: Corner<B>| {
-        let (index, inside) = corner_index(&corner, &width, &height, base.clone());
-        let weight = (corner.weight * inside).reshape([n, m, l, 1]);
-        table.clone().select(0, index).reshape([n, m, l, c]) * weight
-    };
-    let [c00, c10, c01, c11] = corners(x, y);
-    Ok(read(c00) + read(c10) + read(c01) + read(c11))
-}
-
-/// The four neighbours of the pixel coordinates `(x, y)`; the weights carry the gradient with
-/// respect to the coordinates, the integer positions are constants.
-fn corners<B: Backend>(x: Tensor<B, 3>, y: Tensor<B, 3>) -> [Corner<B>; 4] {
-    let x0 = x.clone().detach().floor();
-    let y0 = y.clone().detach().floor();
-    let fx = x - x0.clone();
-    let fy = y - y0.clone();
-    let (gx, gy) = (fx.clone().neg() + 1.0, fy.clone().neg() + 1.0);
-    let (x1, y1) = (x0.clone() + 1.0, y0.clone() + 1.0);
-    [
-        Corner {
-            x: x0.clone(),
-            y: y0.clone(),
-            weight: gx.clone() * gy.clone(),
-        },
-        Corner {
-            x: x1.clone(),
-            y: y0,
-            weight: fx.clone() * gy,
-        },
-        Corner {
-            x: x0,
-            y: y1.clone(),
-            weight: gx * fy.clone(),
-        },
-        Corner {
-            x: x1,
-            y: y1,
-            weight: fx * fy,
-        },
-    ]
-}
-
-/// Row of each corner in the `[N·S, C]` table (clamped into its level, so always valid) and a
-/// 0/1 mask of the corners that lie inside their level.
-fn corner_index<B: Backend>(
-    corner: &Corner<B>,
-    width: &Tensor<B, 3>,
-    height: &Tensor<B, 3>,
-    base: Tensor<B, 3, Int>,
-) -> (Tensor<B, 1, Int>, Tensor<B, 3>) {
-    let inside_axis = |p: &Tensor<B, 3>, extent: &Tensor<B, 3>| {
-        p.clone()
-            .greater_equal_elem(0.0)
-            .bool_and(p.clone().lower(extent.clone()))
-    };
-    let inside = inside_axis(&corner.x, width).bool_and(inside_axis(&corner.y, height));
-    let clamp = |p: &Tensor<B, 3>, extent: &Tensor<B, 3>| {
-        p.clone().clamp_min(0.0).min_pair(extent.clone() - 1.0)
-    };
-    // Pixel indices within a level stay far below 2^24, so the float arithmetic is exact.
-    let local = clamp(&corner.y, height) * width.clone() + clamp(&corner.x, width);
-    let index = base + local.int();
-    let count = index.shape().num_elements();
-    (index.reshape([count]), inside.float())
-}
-
-/// `n·S + start_l`, the table row of the first token of level `l` of map `n`, as `[N, 1, L]`.
-fn token_base<B: Backend>(
-    n: usize,
-    s: usize,
-    shapes: &LevelShapes,
-    device: &B::Device,
-) -> Tensor<B, 3, Int> {
-    let maps = Tensor::<B, 1, Int>::arange(0..n as i64, device).reshape([n, 1, 1]) * s as i64;
-    let starts: Vec<i64> = shapes.starts().iter().map(|&v| v as i64).collect();
-    let starts = Tensor::<B, 1, Int>::from_ints(starts.as_slice(), device);
-    maps + starts.reshape([1, 1, shapes.len()])
+    Ok(bilinear_sample(value, loc, shapes.sizes()))
 }
 
 #[cfg(test)]
@@ -310,7 +207,7 @@ mod tests {
     }
 
     /// Sum of the samples weighted by fixed coefficients, so every output element matters.
-    fn weighted_sum<B: Backend>(
+    fn weighted_sum<B: BilinearSamplingBackend>(
         value: Tensor<B, 3>,
         loc: Tensor<B, 4>,
         shapes: &LevelShapes,

@@ -17,6 +17,8 @@ use burn::tensor::{DType, Element, TensorData, TensorMetadata, backend::Backend}
 use num_traits::Float;
 use rayon::prelude::*;
 
+use crate::ops::host::read;
+
 use super::{ScanGrads, ScanInputs, ScanOutputs, ScanShape, SelectiveScanBackend, softplus};
 
 /// Element types the kernel computes in.
@@ -169,16 +171,6 @@ fn shape_of<B: Backend>(inputs: &ScanInputs<FloatTensor<B>>) -> ScanShape {
         channels: u[1] / b[1],
         state: b[2],
         length: u[2],
-    }
-}
-
-fn read<B: Backend, F: ScanFloat>(tensor: FloatTensor<B>) -> Vec<F> {
-    // Host backends complete every read synchronously, so an error here is a backend bug.
-    let data = burn::tensor::read_sync(B::float_into_data(tensor))
-        .expect("host tensors are always readable");
-    match data.as_slice::<F>() {
-        Ok(slice) => slice.to_vec(),
-        Err(_) => data.iter::<F>().collect(),
     }
 }
 
