@@ -159,31 +159,35 @@ mod tests {
         let g = (bilinear_sample(tv.clone(), tl.clone(), &LEVELS) * wa)
             .sum()
             .backward();
-        let eps = 1e-6;
         let analytic_v: Vec<f64> = tv.grad(&g).unwrap().to_data().iter().collect();
-        let base_v: Vec<f64> = value.to_data().iter().collect();
-        for (i, &a) in analytic_v.iter().enumerate() {
-            let at = |d: f64| {
-                let mut v = base_v.clone();
-                v[i] += d;
-                tensor::<Inner, 3>(v, value.dims())
-            };
-            let fd = (f(at(eps), loc.clone()) - f(at(-eps), loc.clone())) / (2.0 * eps);
+        let numeric_v = central_differences(&value, |v| f(v, loc.clone()));
+        let analytic_l: Vec<f64> = tl.grad(&g).unwrap().to_data().iter().collect();
+        let numeric_l = central_differences(&loc, |l| f(value.clone(), l));
+        for (i, (fd, a)) in numeric_v.iter().zip(&analytic_v).enumerate() {
             assert!((fd - a).abs() < 1e-6, "value {i}: {fd} vs {a}");
         }
-        let analytic_l: Vec<f64> = tl.grad(&g).unwrap().to_data().iter().collect();
-        let base_l: Vec<f64> = loc.to_data().iter().collect();
-        for (i, &a) in analytic_l.iter().enumerate() {
-            let at = |d: f64| {
-                let mut v = base_l.clone();
-                v[i] += d;
-                tensor::<Inner, 4>(v, loc.dims())
-            };
-            let fd = (f(value.clone(), at(eps)) - f(value.clone(), at(-eps))) / (2.0 * eps);
+        for (i, (fd, a)) in numeric_l.iter().zip(&analytic_l).enumerate() {
             assert!(
                 (fd - a).abs() < 1e-5 * fd.abs().max(1.0),
                 "loc {i}: {fd} vs {a}"
             );
         }
+    }
+
+    /// `∂f/∂x_i` by central differences (step 1e-6) for every element of `x`.
+    fn central_differences<const R: usize>(
+        x: &Tensor<NdArray<f64>, R>,
+        f: impl Fn(Tensor<NdArray<f64>, R>) -> f64,
+    ) -> Vec<f64> {
+        let eps = 1e-6;
+        let base: Vec<f64> = x.to_data().iter().collect();
+        let at = |i: usize, d: f64| {
+            let mut v = base.clone();
+            v[i] += d;
+            tensor::<NdArray<f64>, R>(v, x.dims())
+        };
+        (0..base.len())
+            .map(|i| (f(at(i, eps)) - f(at(i, -eps))) / (2.0 * eps))
+            .collect()
     }
 }

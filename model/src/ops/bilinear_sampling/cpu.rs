@@ -75,18 +75,20 @@ pub fn forward<B: Backend>(
     loc: FloatTensor<B>,
     levels: &[(usize, usize)],
 ) -> FloatTensor<B> {
+    fn run<B: Backend, F: SampleFloat>(
+        value: FloatTensor<B>,
+        loc: FloatTensor<B>,
+        levels: &[(usize, usize)],
+        d: Dims,
+    ) -> TensorData {
+        let out = forward_host::<F>(&read::<B, F>(value), &read::<B, F>(loc), levels, d);
+        TensorData::new(out, [d.maps, d.samples, d.levels, d.channels])
+    }
     let device = B::float_device(&value);
     let d = Dims::of::<B>(&value, &loc);
-    let dims = [d.maps, d.samples, d.levels, d.channels];
     let data = match value.dtype() {
-        DType::F64 => TensorData::new(
-            forward_host::<f64>(&read::<B, _>(value), &read::<B, _>(loc), levels, d),
-            dims,
-        ),
-        _ => TensorData::new(
-            forward_host::<f32>(&read::<B, _>(value), &read::<B, _>(loc), levels, d),
-            dims,
-        ),
+        DType::F64 => run::<B, f64>(value, loc, levels, d),
+        _ => run::<B, f32>(value, loc, levels, d),
     };
     B::float_from_data(data, &device)
 }
@@ -98,33 +100,30 @@ pub fn backward<B: Backend>(
     levels: &[(usize, usize)],
     grad_out: FloatTensor<B>,
 ) -> (FloatTensor<B>, FloatTensor<B>) {
+    fn run<B: Backend, F: SampleFloat>(
+        value: FloatTensor<B>,
+        loc: FloatTensor<B>,
+        levels: &[(usize, usize)],
+        grad_out: FloatTensor<B>,
+        d: Dims,
+    ) -> (TensorData, TensorData) {
+        let (v, l) = backward_host::<F>(
+            &read::<B, F>(value),
+            &read::<B, F>(loc),
+            levels,
+            &read::<B, F>(grad_out),
+            d,
+        );
+        (
+            TensorData::new(v, [d.maps, d.tokens, d.channels]),
+            TensorData::new(l, [d.maps, d.samples, d.levels, 2]),
+        )
+    }
     let device = B::float_device(&value);
     let d = Dims::of::<B>(&value, &loc);
-    let (value_dims, loc_dims) = (
-        [d.maps, d.tokens, d.channels],
-        [d.maps, d.samples, d.levels, 2],
-    );
     let (d_value, d_loc) = match value.dtype() {
-        DType::F64 => {
-            let (v, l) = backward_host::<f64>(
-                &read::<B, _>(value),
-                &read::<B, _>(loc),
-                levels,
-                &read::<B, _>(grad_out),
-                d,
-            );
-            (TensorData::new(v, value_dims), TensorData::new(l, loc_dims))
-        }
-        _ => {
-            let (v, l) = backward_host::<f32>(
-                &read::<B, _>(value),
-                &read::<B, _>(loc),
-                levels,
-                &read::<B, _>(grad_out),
-                d,
-            );
-            (TensorData::new(v, value_dims), TensorData::new(l, loc_dims))
-        }
+        DType::F64 => run::<B, f64>(value, loc, levels, grad_out, d),
+        _ => run::<B, f32>(value, loc, levels, grad_out, d),
     };
     (
         B::float_from_data(d_value, &device),

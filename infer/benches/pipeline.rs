@@ -1,0 +1,128 @@
+//! Full-pipeline frames/s: JPEG decoding, the 360° extension and resizing, the network forward
+//! (backbone, DynamicSSM, encoder, ExpertTrack Memory, decoder) and one Tracklet Management
+//! step per frame, on the binaries' backend (Flex; wgpu with `--features wgpu`).
+//!
+//! The frames are a synthetic test sequence written to a temporary folder as JPEG, so the
+//! timing includes reading them from disk. The network is a trained checkpoint (`--checkpoint`,
+//! default `checkpoints/small-synth` when present) or, without one, a freshly initialised
+//! preset: the cost per frame is the same, except that an untrained network keeps fewer
+//! tracklets alive, so fewer FlexiTrack instances.
+//!
+//! ```text
+//! cargo bench -p infer --bench pipeline                                   # small, 60 frames
+//! cargo bench -p infer --bench pipeline -- --checkpoint runs/X/checkpoint --frames 150 --mode auto
+//! cargo bench -p infer --bench pipeline -- --preset tiny
+//! ```
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use omnitrack_data::clip::JRDB_EXTEND_FRACTION;
+use omnitrack_data::dataset::ReadOptions;
+use omnitrack_data::dataset::mot::read_mot_sequence;
+use omnitrack_data::synth::{DEFAULT_SEED, SynthConfig, SynthSequence, SynthSplit};
+use omnitrack_infer::network::{InferBackend, NetworkTracker, load};
+use omnitrack_infer::{FrameModel, ManagerConfig, Mode, track_sequence};
+use omnitrack_model::preset::Preset;
+
+/// The shipped checkpoint, relative to the workspace root.
+const SHIPPED: &str = "checkpoints/small-synth";
+
+struct Options {
+    checkpoint: Option<PathBuf>,
+    preset: Preset,
+    frames: usize,
+    mode: Mode,
+}
+
+fn parse() -> Result<Options, String> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let shipped = root.join(SHIPPED);
+    let mut o = Options {
+        checkpoint: shipped.join("state.json").exists().then_some(shipped),
+        preset: Preset::Small,
+        frames: 60,
+        mode: Mode::Auto,
+    };
+    // `cargo bench` passes `--bench` to every bench binary.
+    let args: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| a != "--bench")
+        .collect();
+    for pair in args.chunks(2) {
+        let value = pair.get(1).ok_or(format!("{} needs a value", pair[0]))?;
+        match pair[0].as_str() {
+            "--checkpoint" => o.checkpoint = Some(PathBuf::from(value)),
+            "--preset" => {
+                o.preset = value.parse().map_err(|e| format!("--preset: {e}"))?;
+                o.checkpoint = None;
+            }
+            "--frames" => o.frames = value.parse().map_err(|e| format!("--frames: {e}"))?,
+            "--mode" => o.mode = value.parse().map_err(|e| format!("--mode: {e}"))?,
+            other => return Err(format!("unknown option {other}")),
+        }
+    }
+    Ok(o)
+}
+
+fn model(o: &Options) -> Result<(Box<dyn FrameModel>, String), String> {
+    match &o.checkpoint {
+        Some(dir) => Ok((
+            load(dir).map_err(|e| e.to_string())?,
+            dir.display().to_string(),
+        )),
+        None => {
+            let device = Default::default();
+            let network = o
+                .preset
+                .config()
+                .init::<InferBackend>(&device)
+                .map_err(|e| e.to_string())?;
+            let tracker = NetworkTracker::new(network, JRDB_EXTEND_FRACTION, device);
+            Ok((Box::new(tracker), format!("untrained {}", o.preset.name())))
+        }
+    }
+}
+
+fn run() -> Result<(), String> {
+    let o = parse()?;
+    let dir = tempfile::tempdir().map_err(|e| e.to_string())?;
+    let config = SynthConfig {
+        frames: o.frames,
+        ..SynthConfig::default()
+    };
+    let seq = SynthSequence::for_split(&config, DEFAULT_SEED, SynthSplit::Test, 0)
+        .map_err(|e| e.to_string())?;
+    let seq_dir = dir.path().join(seq.name());
+    seq.write_mot(&seq_dir, &|_| {})
+        .map_err(|e| e.to_string())?;
+    let sequence = read_mot_sequence(&seq_dir, &ReadOptions::default())
+        .map_err(|e| e.to_string())?
+        .sequence;
+    let (mut model, name) = model(&o)?;
+    let config = ManagerConfig::default();
+    // One untimed pass warms up allocations and caches.
+    track_sequence(model.as_mut(), &sequence, &config, o.mode, &mut |_| Ok(()))
+        .map_err(|e| e.to_string())?;
+    let start = Instant::now();
+    let rows = track_sequence(model.as_mut(), &sequence, &config, o.mode, &mut |_| Ok(()))
+        .map_err(|e| e.to_string())?;
+    let seconds = start.elapsed().as_secs_f64();
+    println!(
+        "{name}, mode {:?}, {}x{} frames: {:.1} ms per frame, {:.2} frames/s ({} result rows)",
+        o.mode,
+        sequence.width,
+        sequence.height,
+        1e3 * seconds / o.frames as f64,
+        o.frames as f64 / seconds,
+        rows.len()
+    );
+    Ok(())
+}
+
+fn main() {
+    if let Err(e) = run() {
+        eprintln!("pipeline bench: {e}");
+        std::process::exit(2);
+    }
+}
