@@ -196,10 +196,11 @@ fn normalised(b: BBox, ext: f64, width: f64, height: f64) -> [f32; 4] {
 }
 
 /// A normalised cxcywh box of the extended input in source pixels, its centre wrapped into
-/// `[0, W)`.
+/// `[0, W)`. The extended input is wider than the panorama, so the network can predict a box
+/// wider than it; no object is, so the size is clamped to the panorama's.
 fn pixels(b: [f32; 4], ext: f64, width: f64, height: f64) -> BBox {
     let [cx, cy, w, h] = b.map(f64::from);
-    let (w, h) = (w * ext, h * height);
+    let (w, h) = ((w * ext).min(width), (h * height).min(height));
     let cx = (cx * ext).rem_euclid(width);
     BBox::new(cx - w / 2.0, cy * height - h / 2.0, w, h)
 }
@@ -248,4 +249,19 @@ pub fn load_tracker<B: TrackerBackend>(
         state.config.extend_fraction,
         device.clone(),
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn boxes_map_to_source_pixels_and_never_exceed_the_panorama() {
+        // A 512×128 panorama extended to 560 px: the centre wraps, the size is clamped.
+        let b = pixels([0.95, 0.5, 0.1, 0.25], 560.0, 512.0, 128.0);
+        assert!((b.x + b.w / 2.0 - (0.95 * 560.0 - 512.0)).abs() < 1e-3, "{b:?}");
+        assert!((b.w - 56.0).abs() < 1e-3 && (b.h - 32.0).abs() < 1e-3, "{b:?}");
+        let wide = pixels([0.5, 0.5, 1.0, 1.2], 560.0, 512.0, 128.0);
+        assert_eq!((wide.w, wide.h), (512.0, 128.0));
+    }
 }

@@ -272,14 +272,24 @@ where
             .run_dir
             .join("val")
             .join(format!("step-{:07}", self.state.step));
-        let summary = validate(
+        let summary = match validate(
             self.model.valid(),
             self.config.extend_fraction,
             &self.device,
             &self.data,
             Mode::Auto,
             &out,
-        )?;
+        ) {
+            Ok(summary) => summary,
+            // A failed validation costs its figures, never the run.
+            Err(e) => {
+                progress.note(&format!(
+                    "validation at step {} failed, training goes on: {e}",
+                    self.state.step
+                ));
+                return Ok(());
+            }
+        };
         let metrics = ValidationMetrics {
             hota: summary.hota,
             deta: summary.det_a,
