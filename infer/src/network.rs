@@ -259,8 +259,14 @@ mod tests {
     fn boxes_map_to_source_pixels_and_never_exceed_the_panorama() {
         // A 512×128 panorama extended to 560 px: the centre wraps, the size is clamped.
         let b = pixels([0.95, 0.5, 0.1, 0.25], 560.0, 512.0, 128.0);
-        assert!((b.x + b.w / 2.0 - (0.95 * 560.0 - 512.0)).abs() < 1e-3, "{b:?}");
-        assert!((b.w - 56.0).abs() < 1e-3 && (b.h - 32.0).abs() < 1e-3, "{b:?}");
+        assert!(
+            (b.x + b.w / 2.0 - (0.95 * 560.0 - 512.0)).abs() < 1e-3,
+            "{b:?}"
+        );
+        assert!(
+            (b.w - 56.0).abs() < 1e-3 && (b.h - 32.0).abs() < 1e-3,
+            "{b:?}"
+        );
         let wide = pixels([0.5, 0.5, 1.0, 1.2], 560.0, 512.0, 128.0);
         assert_eq!((wide.w, wide.h), (512.0, 128.0));
     }

@@ -16,7 +16,8 @@
 //! scan:
 //! - NdArray and Flex run one fused CPU kernel ([`cpu`]) and its hand-written backward;
 //! - `Autodiff<B>` records the op as one graph node ([`autodiff`]);
-//! - wgpu runs the composed-tensor-op definition ([`reference`], behind the `wgpu` feature).
+//! - wgpu runs the composed-tensor-op forward ([`reference`]) and the CPU kernel's backward on
+//!   host copies ([`wgpu`], behind the `wgpu` feature).
 //!
 //! Composed of gathers, the sampling costs dozens of small tensor ops per call and a scatter
 //! per gather in the backward pass; fused, it is one pass over the samples.

@@ -36,7 +36,8 @@ pub fn forward<B: Backend>(
 }
 
 /// Gradients `(d value, d loc)` of `Σ grad_out ⊙ forward(value, loc)`, by running [`forward`]
-/// under `Autodiff<B>`.
+/// under `Autodiff<B>`: the reference the tests check the fused backward against. Not for use
+/// inside a backward pass of `Autodiff<B>` itself, whose runtime it would re-enter.
 pub fn backward<B: Backend>(
     value: Tensor<B, 3>,
     loc: Tensor<B, 4>,

@@ -1,16 +1,17 @@
-//! The bilinear sampling on Burn's wgpu backend, in composed tensor ops ([`reference`]): the
-//! forward gathers, and the backward differentiates them under `Autodiff`.
+//! The bilinear sampling on Burn's wgpu backend: the forward in composed tensor ops
+//! ([`reference`], four gathers on the device), the backward by the CPU kernel on host copies.
 //!
-//! Why not a CubeCL kernel (yet): the composed path is exact, runs on every wgpu device
-//! (including Mesa's software Vulkan, which CI uses to prove this path) and reuses the tested
-//! reference. A kernel with one invocation per (sample, channel block) is the replacement
-//! needed for GPU training at the paper's sizes.
+//! Why the backward is not composed: differentiating the gathers means running `Autodiff<Wgpu>`
+//! inside the backward pass of an `Autodiff<Wgpu>` graph, which re-enters the autodiff runtime
+//! and blocks. The host round trip is exact and runs on every wgpu device (including Mesa's
+//! software Vulkan, which CI uses to prove this path); a CubeCL kernel with one invocation per
+//! (sample, channel block) is the replacement needed for GPU training at the paper's sizes.
 
 use burn::backend::wgpu::{BoolElement, CubeBackend, FloatElement, IntElement, WgpuRuntime};
 use burn::tensor::ops::FloatTensor;
 use burn::tensor::{Tensor, TensorPrimitive};
 
-use super::{BilinearSamplingBackend, reference};
+use super::{BilinearSamplingBackend, cpu, reference};
 
 type Gpu<F, I, BT> = CubeBackend<WgpuRuntime, F, I, BT>;
 
@@ -37,16 +38,7 @@ impl<F: FloatElement, I: IntElement, BT: BoolElement> BilinearSamplingBackend fo
         levels: &[(usize, usize)],
         grad_out: FloatTensor<Self>,
     ) -> (FloatTensor<Self>, FloatTensor<Self>) {
-        let (d_value, d_loc) = reference::backward(
-            wrap::<F, I, BT, 3>(value),
-            wrap(loc),
-            levels,
-            wrap(grad_out),
-        );
-        (
-            d_value.into_primitive().tensor(),
-            d_loc.into_primitive().tensor(),
-        )
+        cpu::backward::<Self>(value, loc, levels, grad_out)
     }
 }
 
