@@ -385,23 +385,20 @@ mod tests {
         gt: Vec<f32>,
     }
 
+    /// Drawn from a local generator, not Burn's process-wide one, so tests running in parallel
+    /// cannot change them between two calls with the same seed.
     fn inputs(seed: u64) -> Inputs {
-        let device = Default::default();
-        NdArray::<f32>::seed(&device, seed);
-        let host = |t: Tensor<NdArray, 2>| t.into_data().to_vec::<f32>().unwrap();
         let config = Preset::Tiny.config();
         let [h, w] = config.input_size;
+        let values = |seed, count| -> Vec<f32> {
+            crate::ops::selective_scan::tests_support::uniform(seed, count, -1.7, 1.7)
+                .into_iter()
+                .map(|v| v as f32)
+                .collect()
+        };
         Inputs {
-            image: host(Tensor::random(
-                [3, h * w],
-                Distribution::Normal(0.0, 1.0),
-                &device,
-            )),
-            content: host(Tensor::random(
-                [3, config.d_model],
-                Distribution::Normal(0.0, 1.0),
-                &device,
-            )),
+            image: values(seed, 3 * h * w),
+            content: values(seed + 1, 3 * config.d_model),
             anchors: vec![
                 0.2, 0.5, 0.05, 0.4, 0.6, 0.4, 0.1, 0.5, 0.95, 0.5, 0.05, 0.3,
             ],
