@@ -3,7 +3,6 @@
 //! self-attention, deformable cross-attention into the encoder memory around each query's
 //! current box, and a feed-forward network, each followed by its own class and box heads.
 
-use crate::ops::bilinear_sampling::BilinearSamplingBackend;
 use burn::module::Initializer;
 use burn::nn::attention::{MhaInput, MultiHeadAttention, MultiHeadAttentionConfig};
 use burn::nn::{LayerNorm, LayerNormConfig, Linear};
@@ -19,6 +18,7 @@ use super::position::sine_box_embedding;
 use super::{TransformerError, check_shape};
 use crate::boxes::inverse_sigmoid;
 use crate::mlp::{Mlp, MlpConfig, prior_linear};
+use crate::ops::bilinear_sampling::BilinearSamplingBackend;
 
 /// Prior probability of the class heads' initial bias (focal-loss initialisation, Lin et al.
 /// 2017): `b = −ln((1 − π)/π)`.

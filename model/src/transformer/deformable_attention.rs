@@ -2,7 +2,6 @@
 //! reads, per head, `n_points` bilinear samples from each of `n_levels` value maps around its
 //! reference, at learned offsets, mixed by learned weights normalised over levels × points.
 
-use crate::ops::bilinear_sampling::BilinearSamplingBackend;
 use std::f64::consts::PI;
 
 use burn::module::{Initializer, Param};
@@ -13,6 +12,7 @@ use burn::tensor::activation::softmax;
 use super::heads::xavier_linear;
 use super::sampling::{LevelShapes, sample_levels};
 use super::{TransformerError, check_attention_sizes, check_shape};
+use crate::ops::bilinear_sampling::BilinearSamplingBackend;
 
 /// Configuration of a [`MultiScaleDeformableAttention`].
 #[derive(Config, Debug)]

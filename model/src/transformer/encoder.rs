@@ -2,7 +2,6 @@
 //! all levels attend to all levels around their own centre, in post-norm layers of deformable
 //! self-attention and a ReLU feed-forward network.
 
-use crate::ops::bilinear_sampling::BilinearSamplingBackend;
 use burn::module::{Initializer, Param};
 use burn::nn::{LayerNorm, LayerNormConfig};
 use burn::prelude::*;
@@ -14,6 +13,7 @@ use super::heads::{FeedForward, FeedForwardConfig};
 use super::position::{pixel_centres, sine_position_map};
 use super::sampling::LevelShapes;
 use super::{TransformerError, check_shape};
+use crate::ops::bilinear_sampling::BilinearSamplingBackend;
 
 /// Configuration of a [`DeformableEncoder`].
 #[derive(Config, Debug)]
