@@ -37,6 +37,7 @@ use crate::tracklet::{Tracklet, unit};
 
 /// Weights of the hybrid distance.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct HybridWeights {
     /// Weight of the velocity-direction consistency (OmniTrack's JRDB setting: 0.05).
     pub inertia: f64,

@@ -99,6 +99,7 @@ pub enum Branch {
 
 /// Thresholds of the `auto` rule.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct ControllerConfig {
     /// Mean track confidence at or above which the scene may count as stable.
     pub stable_confidence: f64,

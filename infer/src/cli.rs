@@ -50,6 +50,12 @@ pub struct Cli {
     #[arg(long)]
     pub visualize: bool,
 
+    /// Tracklet Management thresholds as JSON (`ManagerConfig`: `e2e`, `tbd`, `ensemble`,
+    /// `controller`, `lifecycle`, `kalman`, `duplicate_iou`, ...). Fields left out keep their
+    /// defaults, e.g. `{"tbd": {"new_track_thresh": 0.8}}`. Default: the built-in thresholds.
+    #[arg(long, value_name = "FILE")]
+    pub tracker_config: Option<PathBuf>,
+
     /// Track only these sequences (comma-separated names). Default: all of them.
     #[arg(long, value_name = "A,B", value_delimiter = ',')]
     pub seqs: Vec<String>,

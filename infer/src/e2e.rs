@@ -25,6 +25,7 @@ use crate::tracklet::{TrackState, Tracklet};
 
 /// Thresholds of the E2E branch.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct E2eConfig {
     /// τ_U: a FlexiTrack output above it updates its tracklet (paper: 0.5).
     pub update_thresh: f64,

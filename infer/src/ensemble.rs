@@ -2,35 +2,84 @@
 //! decisions over the same tracklets and outputs.
 //!
 //! - A tracklet both branches update **agrees** and keeps its identity; when the branches chose
-//!   different outputs, the higher-scoring one is used (ties: E2E's, the decoder's own identity).
-//! - A tracklet only one branch updates is **recovered** by that branch.
+//!   different outputs, TBD's is used: it passed the motion gate as well as the score test.
+//! - A tracklet only one branch updates is **recovered** by that branch. An update only E2E
+//!   proposes from the tracklet's own FlexiTrack output must be **supported** by a candidate
+//!   (a learnable-instance output on the same object: wrap-aware IoU ≥ `support_iou`, score ≥
+//!   `support_score`). The learnable instances are trained to detect every object, tracked or
+//!   not, so a FlexiTrack output that no candidate backs and that TBD's motion gate rejected is
+//!   a track instance that kept its confidence after losing its target (a ghost).
 //! - Conflicts are resolved greedily, agreeing updates first, then by score: an update is
 //!   dropped when its output is already used or its box duplicates (wrap-aware IoU ≥ the
 //!   duplicate threshold) an accepted update — one object, one tracklet.
-//! - Births are the union of both branches' births, by score, dropped when their output is used
-//!   or their box duplicates an accepted update or birth. So when one branch lost a tracklet
-//!   and started a new identity on the same object, the other branch's continuation wins.
+//! - Births are TBD's, plus E2E's that score at least `e2e_birth_score` (TBD's new-track
+//!   threshold by default), by score, dropped when their output is used or their box duplicates
+//!   an accepted update or birth. So when one branch lost a tracklet and started a new identity
+//!   on the same object, the other branch's continuation wins. E2E's own τ_I is lower, and a
+//!   tracklet born on a weak hallucinated candidate is kept alive by its track instance, whose
+//!   confidence grows on it.
+//!
+//! Each rule was measured on the held-out validation sequences with the shipped checkpoint
+//! (README, "Tracklet Management"): the union of both branches gave HOTA 40.6 with 1148 false
+//! positives; the support rule 42.8; the birth threshold 47.2 (337 false positives); preferring
+//! TBD's output 47.6. Without any E2E-only update (no recovery) it was 47.3.
 
-use crate::association::suppress_duplicates;
+use serde::{Deserialize, Serialize};
+
+use crate::association::{suppress_duplicates, wrap_iou};
 use crate::decision::BranchDecision;
-use crate::decoder::{FrameOutputs, OutputRef};
+use crate::decoder::{FrameOutputs, OutputRef, OutputSource};
+use crate::error::{Result, check_range};
 
 /// Priority bonus of an update both branches agree on, above any score.
 const AGREEMENT: f64 = 2.0;
+
+/// Thresholds of the ensemble.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EnsembleConfig {
+    /// Least wrap-aware IoU between an E2E-only FlexiTrack update and a supporting candidate.
+    pub support_iou: f64,
+    /// Least score of a supporting candidate.
+    pub support_score: f64,
+    /// Least score of a birth only E2E proposes.
+    pub e2e_birth_score: f64,
+}
+
+impl Default for EnsembleConfig {
+    fn default() -> Self {
+        Self {
+            support_iou: 0.5,
+            support_score: 0.3,
+            e2e_birth_score: 0.7,
+        }
+    }
+}
+
+impl EnsembleConfig {
+    /// Checks that both thresholds lie in `[0, 1]`.
+    pub fn validate(&self) -> Result<()> {
+        check_range("ensemble.support_iou", self.support_iou, 0.0, 1.0)?;
+        check_range("ensemble.support_score", self.support_score, 0.0, 1.0)?;
+        check_range("ensemble.e2e_birth_score", self.e2e_birth_score, 0.0, 1.0)
+    }
+}
 
 /// Fuses the E2E and TBD decisions for the same live tracklets and outputs.
 pub(crate) fn fuse(
     e2e: &BranchDecision,
     tbd: &BranchDecision,
     outputs: &FrameOutputs,
+    config: &EnsembleConfig,
     duplicate_iou: f64,
     width: f64,
 ) -> BranchDecision {
+    let supported = |r: OutputRef| is_supported(r, outputs, config, width);
     let proposals: Vec<Option<(OutputRef, f64)>> = e2e
         .updates
         .iter()
         .zip(&tbd.updates)
-        .map(|(&e, &t)| propose(e, t, outputs))
+        .map(|(&e, &t)| propose(e.filter(|&r| t.is_some() || supported(r)), t, outputs))
         .collect();
     let mut fused = BranchDecision::none(proposals.len());
     let candidates: Vec<usize> = (0..proposals.len())
@@ -49,11 +98,22 @@ pub(crate) fn fuse(
             fused.updates[i] = Some(r);
         }
     }
-    fused.births = fuse_births(e2e, tbd, outputs, &fused, duplicate_iou, width);
+    fused.births = fuse_births(e2e, tbd, outputs, &fused, config, duplicate_iou, width);
     fused
 }
 
-/// One tracklet's proposal from the two branches with its priority.
+/// Whether `r` is a candidate, or a FlexiTrack output that a candidate backs.
+fn is_supported(r: OutputRef, outputs: &FrameOutputs, config: &EnsembleConfig, width: f64) -> bool {
+    if r.source == OutputSource::Candidate {
+        return true;
+    }
+    let b = outputs.output(r).bbox;
+    outputs.candidates.iter().any(|c| {
+        c.score >= config.support_score && wrap_iou(&c.bbox, &b, width) >= config.support_iou
+    })
+}
+
+/// One tracklet's proposal from the two branches with its priority (E2E's already filtered).
 fn propose(
     e2e: Option<OutputRef>,
     tbd: Option<OutputRef>,
@@ -61,10 +121,7 @@ fn propose(
 ) -> Option<(OutputRef, f64)> {
     let score = |r: OutputRef| outputs.output(r).score;
     match (e2e, tbd) {
-        (Some(e), Some(t)) => {
-            let best = if score(t) > score(e) { t } else { e };
-            Some((best, AGREEMENT + score(best)))
-        }
+        (Some(_), Some(t)) => Some((t, AGREEMENT + score(t))),
         (Some(r), None) | (None, Some(r)) => Some((r, score(r))),
         (None, None) => None,
     }
@@ -76,11 +133,15 @@ fn fuse_births(
     tbd: &BranchDecision,
     outputs: &FrameOutputs,
     fused: &BranchDecision,
+    config: &EnsembleConfig,
     duplicate_iou: f64,
     width: f64,
 ) -> Vec<OutputRef> {
     let mut births: Vec<OutputRef> = Vec::new();
-    for &r in e2e.births.iter().chain(&tbd.births) {
+    let confident = |r: &&OutputRef| {
+        tbd.births.contains(r) || outputs.output(**r).score >= config.e2e_birth_score
+    };
+    for &r in e2e.births.iter().filter(confident).chain(&tbd.births) {
         if !births.contains(&r) && !fused.uses(r) {
             births.push(r);
         }
@@ -124,10 +185,10 @@ mod tests {
     #[test]
     fn each_branch_recovers_what_the_other_lost() {
         // Tracklet 0: only TBD keeps it (from a candidate); E2E started a new id there instead.
-        // Tracklet 1: only E2E keeps it; TBD started a new id there instead.
+        // Tracklet 1: only E2E keeps it, backed by candidate 1; TBD started a new id there.
         let outputs = FrameOutputs::new(
             vec![out(100.0, 0.3), out(500.0, 0.9)],
-            vec![out(102.0, 0.9)],
+            vec![out(102.0, 0.9), out(503.0, 0.4)],
         );
         let e2e = decision(
             vec![None, Some(OutputRef::track(1))],
@@ -137,12 +198,43 @@ mod tests {
             vec![Some(OutputRef::candidate(0)), None],
             vec![OutputRef::track(1)],
         );
-        let f = fuse(&e2e, &tbd, &outputs, 0.6, W);
+        let f = fuse(&e2e, &tbd, &outputs, &EnsembleConfig::default(), 0.6, W);
         assert_eq!(
             f.updates,
             vec![Some(OutputRef::candidate(0)), Some(OutputRef::track(1))]
         );
         assert!(f.births.is_empty());
+    }
+
+    #[test]
+    fn an_e2e_only_update_needs_a_supporting_candidate() {
+        // Both FlexiTrack outputs are confident and TBD's gate rejected both. No candidate is
+        // near tracklet 0's (IoU 10/70 with the one at x = 130): a ghost. Tracklet 1's is backed
+        // by a weak candidate (IoU 39/41): a recovery.
+        let tracks = vec![out(100.0, 0.9), out(500.0, 0.9)];
+        let outputs = FrameOutputs::new(tracks.clone(), vec![out(130.0, 0.9), out(501.0, 0.3)]);
+        let e2e = decision(
+            vec![Some(OutputRef::track(0)), Some(OutputRef::track(1))],
+            vec![],
+        );
+        let tbd = decision(vec![None, None], vec![]);
+        let fused = |outputs: &FrameOutputs, config: &EnsembleConfig| {
+            fuse(&e2e, &tbd, outputs, config, 0.6, W).updates
+        };
+        let default = EnsembleConfig::default();
+        assert_eq!(
+            fused(&outputs, &default),
+            vec![None, Some(OutputRef::track(1))]
+        );
+        let strict = EnsembleConfig {
+            support_score: 0.5,
+            ..default
+        };
+        assert_eq!(fused(&outputs, &strict), vec![None, None]);
+        // A candidate at IoU 30/50 backs tracklet 0 too.
+        let backed = FrameOutputs::new(tracks, vec![out(110.0, 0.9), out(501.0, 0.3)]);
+        let both = vec![Some(OutputRef::track(0)), Some(OutputRef::track(1))];
+        assert_eq!(fused(&backed, &default), both);
     }
 
     #[test]
@@ -154,8 +246,47 @@ mod tests {
             vec![],
         );
         let tbd = decision(vec![None, Some(OutputRef::track(0))], vec![]);
-        let f = fuse(&e2e, &tbd, &outputs, 0.6, W);
+        let f = fuse(&e2e, &tbd, &outputs, &EnsembleConfig::default(), 0.6, W);
         assert_eq!(f.updates, vec![None, Some(OutputRef::track(0))]);
+    }
+
+    #[test]
+    fn on_disagreement_the_tbd_choice_wins() {
+        // E2E keeps its FlexiTrack output; TBD's motion gate chose a candidate beside it.
+        let outputs = FrameOutputs::new(vec![out(100.0, 0.95)], vec![out(104.0, 0.6)]);
+        let e2e = decision(vec![Some(OutputRef::track(0))], vec![]);
+        let tbd = decision(vec![Some(OutputRef::candidate(0))], vec![]);
+        let f = fuse(&e2e, &tbd, &outputs, &EnsembleConfig::default(), 0.6, W);
+        assert_eq!(f.updates, vec![Some(OutputRef::candidate(0))]);
+        assert!(
+            f.births.is_empty(),
+            "the unused track output starts nothing"
+        );
+    }
+
+    #[test]
+    fn weak_births_of_e2e_alone_are_dropped() {
+        let outputs = FrameOutputs::new(
+            vec![],
+            vec![out(100.0, 0.55), out(300.0, 0.75), out(500.0, 0.55)],
+        );
+        let e2e = decision(
+            vec![],
+            vec![OutputRef::candidate(0), OutputRef::candidate(1)],
+        );
+        // TBD runs its own threshold; what it starts is kept whatever the score.
+        let tbd = decision(vec![], vec![OutputRef::candidate(2)]);
+        let f = fuse(&e2e, &tbd, &outputs, &EnsembleConfig::default(), 0.6, W);
+        assert_eq!(
+            f.births,
+            vec![OutputRef::candidate(1), OutputRef::candidate(2)]
+        );
+        let lenient = EnsembleConfig {
+            e2e_birth_score: 0.5,
+            ..EnsembleConfig::default()
+        };
+        let f = fuse(&e2e, &tbd, &outputs, &lenient, 0.6, W);
+        assert_eq!(f.births.len(), 3);
     }
 
     #[test]
@@ -172,7 +303,7 @@ mod tests {
             vec![],
             vec![OutputRef::candidate(1), OutputRef::candidate(2)],
         );
-        let f = fuse(&e2e, &tbd, &outputs, 0.6, W);
+        let f = fuse(&e2e, &tbd, &outputs, &EnsembleConfig::default(), 0.6, W);
         assert_eq!(
             f.births,
             vec![OutputRef::candidate(2), OutputRef::candidate(1)]

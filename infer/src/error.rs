@@ -63,6 +63,14 @@ pub enum InferError {
     /// applies). Kept as text so that the error stays `Clone` and comparable.
     #[error("{0}")]
     Data(String),
+    /// A tracker configuration file could not be parsed (the message has line and column).
+    #[error("{}: {message}", path.display())]
+    ConfigFile {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What is wrong with it.
+        message: String,
+    },
     /// A file or folder could not be created, written or listed.
     #[error("{}: {message}", path.display())]
     Io {

@@ -28,6 +28,7 @@ const MIN_SIZE: f64 = 1e-3;
 
 /// Noise scales of the filter, relative to the box size.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct KalmanConfig {
     /// Position std per unit of box size (ByteTrack: 1/20).
     pub std_position: f64,

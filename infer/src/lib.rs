@@ -21,7 +21,7 @@ pub mod branch_controller;
 mod decision;
 pub mod decoder;
 pub mod e2e;
-mod ensemble;
+pub mod ensemble;
 pub mod error;
 pub mod kalman;
 pub mod network;
@@ -37,6 +37,7 @@ pub mod writer;
 pub use branch_controller::{Branch, BranchController, ControllerConfig, Mode, SceneState};
 pub use decoder::{DecoderOutput, FrameOutputs, OutputRef, OutputSource};
 pub use e2e::E2eConfig;
+pub use ensemble::EnsembleConfig;
 pub use error::{InferError, Result};
 pub use kalman::{KalmanBox, KalmanConfig};
 pub use pipeline::{

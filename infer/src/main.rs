@@ -18,7 +18,9 @@ use omnitrack_data::sequence::Sequence;
 use omnitrack_data::synth::{self, SynthConfig, SynthSequence, SynthSplit};
 use omnitrack_infer::pipeline::FrameEvent;
 use omnitrack_infer::run_dir::{self, RUNS_DIR, SHIPPED_CHECKPOINT};
-use omnitrack_infer::{FrameModel, ManagerConfig, Mode, network, track_dataset, visualize, writer};
+use omnitrack_infer::{
+    Branch, FrameModel, ManagerConfig, Mode, network, track_dataset, visualize, writer,
+};
 
 use crate::cli::Cli;
 
@@ -44,6 +46,10 @@ struct Input {
 }
 
 fn run(cli: &Cli) -> Result<()> {
+    let config = match &cli.tracker_config {
+        Some(path) => ManagerConfig::from_json_file(path)?,
+        None => ManagerConfig::default(),
+    };
     let given = cli
         .input
         .as_deref()
@@ -78,7 +84,14 @@ fn run(cli: &Cli) -> Result<()> {
         input.sequences.len(),
         input.root.display()
     );
-    track_and_report(&input, model.as_mut(), cli.mode, cli.visualize, &out)
+    track_and_report(
+        &input,
+        model.as_mut(),
+        &config,
+        cli.mode,
+        cli.visualize,
+        &out,
+    )
 }
 
 /// Tracks `input` with `model`, writes the result files (and, with `visualize`, the drawn
@@ -86,28 +99,34 @@ fn run(cli: &Cli) -> Result<()> {
 fn track_and_report(
     input: &Input,
     model: &mut dyn FrameModel,
+    config: &ManagerConfig,
     mode: Mode,
     visualize: bool,
     out: &Path,
 ) -> Result<()> {
     let started = Instant::now();
     let bar = progress_bar(frame_count(&input.sequences));
+    let mut branches = [0usize; 3];
     let mut observe = |e: &FrameEvent<'_>| -> omnitrack_infer::Result<()> {
         if e.index == 0 {
             bar.set_message(e.sequence.name.clone());
         }
         bar.inc(1);
+        branches[match e.result.branch {
+            Branch::E2e => 0,
+            Branch::Tbd => 1,
+            Branch::Ensemble => 2,
+        }] += 1;
         if visualize {
             visualize::write_event(out, e)?;
         }
         Ok(())
     };
-    let config = ManagerConfig::default();
     let sequences = &input.sequences;
     let written = track_dataset(
         model,
         sequences,
-        &config,
+        config,
         mode,
         out,
         input.format,
@@ -122,6 +141,10 @@ fn track_and_report(
         frames as f64 / secs.max(1e-9),
         out.display()
     );
+    if mode == Mode::Auto {
+        let [e2e, tbd, ensemble] = branches;
+        println!("branches chosen: e2e {e2e}, tbd {tbd}, ensemble {ensemble} frames");
+    }
     evaluate(input, out)
 }
 
@@ -255,7 +278,15 @@ mod tests {
         assert_eq!(input.format, Format::Mot);
         let mut model = GroundTruthModel::new(&input.sequences, 0.03);
         let out = dir.path().join("out");
-        track_and_report(&input, &mut model, Mode::Auto, true, &out).unwrap();
+        track_and_report(
+            &input,
+            &mut model,
+            &ManagerConfig::default(),
+            Mode::Auto,
+            true,
+            &out,
+        )
+        .unwrap();
         assert!(out.join(format!("{name}.txt")).is_file());
         let metrics = std::fs::read_to_string(out.join("metrics.json")).unwrap();
         assert!(metrics.contains("\"COMBINED\"") && metrics.contains("\"HOTA\""));
@@ -276,7 +307,15 @@ mod tests {
         assert_eq!(input.sequences[0].annotation_count(), 0);
         let mut model = GroundTruthModel::new(&input.sequences, 0.0);
         let out = dir.path().join("out");
-        track_and_report(&input, &mut model, Mode::Tbd, false, &out).unwrap();
+        track_and_report(
+            &input,
+            &mut model,
+            &ManagerConfig::default(),
+            Mode::Tbd,
+            false,
+            &out,
+        )
+        .unwrap();
         assert!(out.join(format!("{name}.txt")).is_file());
         assert!(!out.join("metrics.json").exists());
         assert!(!out.join("vis").exists());

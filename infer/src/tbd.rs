@@ -24,6 +24,7 @@ use crate::tracklet::{TrackState, Tracklet};
 
 /// Thresholds and weights of the TBD branch.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct TbdConfig {
     /// Outputs at or below this score are ignored (ByteTrack: 0.1).
     pub low_thresh: f64,

@@ -38,6 +38,7 @@ pub enum TrackState {
 
 /// Lifecycle limits.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct LifecycleConfig {
     /// Consecutive observations that confirm a tentative tracklet (ByteTrack: 2).
     pub confirm_hits: u32,

@@ -9,6 +9,8 @@
 //! remaining tracklet is predicted one frame ahead, which is the anchor the next frame's
 //! FlexiTrack instance starts from.
 
+use std::path::Path;
+
 use omnitrack_data::BBox;
 use serde::{Deserialize, Serialize};
 
@@ -18,7 +20,7 @@ use crate::branch_controller::{
 use crate::decision::BranchDecision;
 use crate::decoder::FrameOutputs;
 use crate::e2e::{self, E2eConfig};
-use crate::ensemble;
+use crate::ensemble::{self, EnsembleConfig};
 use crate::error::{InferError, Result, check_positive, check_range};
 use crate::kalman::KalmanConfig;
 use crate::tbd::{self, TbdConfig};
@@ -26,6 +28,7 @@ use crate::tracklet::{LifecycleConfig, TrackState, Tracklet};
 
 /// Everything the Tracklet Management is configured with.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct ManagerConfig {
     /// Wrap-aware IoU at which two boxes count as one object (track NMS, candidate vs live
     /// track, detection NMS, ensemble conflicts). The earlier code used 0.5 for NMS among
@@ -43,6 +46,8 @@ pub struct ManagerConfig {
     pub e2e: E2eConfig,
     /// TBD thresholds.
     pub tbd: TbdConfig,
+    /// Ensemble thresholds.
+    pub ensemble: EnsembleConfig,
     /// `auto` rule thresholds.
     pub controller: ControllerConfig,
 }
@@ -57,12 +62,29 @@ impl Default for ManagerConfig {
             lifecycle: LifecycleConfig::default(),
             e2e: E2eConfig::default(),
             tbd: TbdConfig::default(),
+            ensemble: EnsembleConfig::default(),
             controller: ControllerConfig::default(),
         }
     }
 }
 
 impl ManagerConfig {
+    /// Reads a JSON configuration from `path`. Fields left out keep their defaults, unknown
+    /// fields are an error (a misspelt threshold would otherwise be ignored), and the result
+    /// is validated.
+    pub fn from_json_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| InferError::io(path, &e))?;
+        let config: Self = serde_json::from_str(&text).map_err(|e| InferError::ConfigFile {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        config.validate().map_err(|e| InferError::ConfigFile {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        Ok(config)
+    }
+
     /// Checks every part.
     pub fn validate(&self) -> Result<()> {
         check_range("duplicate_iou", self.duplicate_iou, 0.0, 1.0)?;
@@ -77,6 +99,7 @@ impl ManagerConfig {
         self.lifecycle.validate()?;
         self.e2e.validate()?;
         self.tbd.validate()?;
+        self.ensemble.validate()?;
         self.controller.validate()
     }
 }
@@ -255,7 +278,7 @@ impl TrackletManager {
             Branch::Ensemble => {
                 let a = e2e::decide(&self.tracklets, outputs, &c.e2e, dup, w)?;
                 let b = tbd::decide(&self.tracklets, outputs, &c.tbd, dup, w)?;
-                Ok(ensemble::fuse(&a, &b, outputs, dup, w))
+                Ok(ensemble::fuse(&a, &b, outputs, &c.ensemble, dup, w))
             }
         }
     }
@@ -568,9 +591,10 @@ mod tests {
     #[test]
     fn the_ensemble_recovers_a_track_tbd_dropped() {
         let mut frames = steady_start();
-        // A jump the motion model cannot follow, but the track instance does.
-        frames.push((vec![(1, 300.0, 0.9)], vec![]));
-        frames.push((vec![(1, 302.0, 0.9)], vec![]));
+        // A jump the motion model cannot follow, but the track instance does (and a learnable
+        // instance sees the object there, which the ensemble asks of an E2E-only update).
+        frames.push((vec![(1, 300.0, 0.9)], vec![obj(300.0, 0.8)]));
+        frames.push((vec![(1, 302.0, 0.9)], vec![obj(302.0, 0.8)]));
         let [e2e, tbd, ens] = <[_; 3]>::try_from(run_modes(&frames)).unwrap();
         assert_eq!((e2e[4].clone(), e2e[5].clone()), (vec![1], vec![1]));
         assert_eq!(
@@ -712,6 +736,35 @@ mod tests {
             bad,
             Err(InferError::InvalidOutput { index: 0, .. })
         ));
+    }
+
+    #[test]
+    fn configuration_files_keep_defaults_and_name_their_errors() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("tracker.json");
+        std::fs::write(
+            &path,
+            r#"{"tbd": {"new_track_thresh": 0.8}, "duplicate_iou": 0.5}"#,
+        )
+        .unwrap();
+        let c = ManagerConfig::from_json_file(&path).unwrap();
+        assert_eq!((c.tbd.new_track_thresh, c.duplicate_iou), (0.8, 0.5));
+        assert_eq!(c.tbd.high_thresh, TbdConfig::default().high_thresh);
+        assert_eq!(c.controller, ControllerConfig::default());
+        for (text, needle) in [
+            ("{\n  \"tbd\": {\"new_trak_thresh\": 0.8}\n}", "line 2"),
+            ("{\"duplicate_iou\": 1.5}", "duplicate_iou"),
+            ("{\"e2e\": ", "EOF"),
+        ] {
+            std::fs::write(&path, text).unwrap();
+            let e = ManagerConfig::from_json_file(&path)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("tracker.json") && e.contains(needle), "{e}");
+        }
+        let missing = dir.path().join("none.json");
+        let e = ManagerConfig::from_json_file(&missing).unwrap_err();
+        assert!(e.to_string().contains("none.json"), "{e}");
     }
 
     #[test]

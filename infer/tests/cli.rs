@@ -54,6 +54,7 @@ fn help_explains_every_flag() {
         "--mode",
         "--visualize",
         "--seqs",
+        "--tracker-config",
     ] {
         assert!(help.contains(flag), "{flag} missing from:\n{help}");
     }
@@ -127,4 +128,16 @@ fn unknown_sequence_and_format_misuse_are_reported() {
     assert_fails_naming(&out, &["--input"]);
     let out = infer(dir.path(), &["--mode", "fast"]);
     assert!(!out.status.success());
+}
+
+#[test]
+fn a_bad_tracker_config_is_named_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("tracker.json");
+    std::fs::write(&config, "{\n  \"ensemble\": {\"support_iou\": 2.0}\n}\n").unwrap();
+    let out = infer(dir.path(), &["--tracker-config", s(&config)]);
+    assert_fails_naming(&out, &[s(&config), "ensemble.support_iou"]);
+    std::fs::write(&config, "{\"tbd\": {\"high\": 0.5}}").unwrap();
+    let out = infer(dir.path(), &["--tracker-config", s(&config)]);
+    assert_fails_naming(&out, &[s(&config), "unknown field `high`", "line 1"]);
 }
