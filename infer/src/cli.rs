@@ -15,9 +15,11 @@ use omnitrack_infer::Mode;
 #[derive(Debug, Parser)]
 #[command(name = "infer", version)]
 pub struct Cli {
-    /// Checkpoint to run: a training run folder (holding `checkpoint/state.json`) or a
-    /// checkpoint folder (holding `state.json`). Default: the newest run under `runs/` that has
-    /// a checkpoint, else the shipped `checkpoints/small-synth/`.
+    /// Checkpoint to run: a training run folder or a checkpoint folder (holding `state.json`).
+    /// A run folder means its best-validation network (`best/`) when it has one, else its
+    /// latest checkpoint (`checkpoint/`); name `<run>/checkpoint` for the latest. Default: the
+    /// newest run under `runs/` that has a checkpoint, else the shipped
+    /// `checkpoints/small-synth/`.
     #[arg(long, value_name = "RUN_DIR")]
     pub checkpoint: Option<PathBuf>,
 

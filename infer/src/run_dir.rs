@@ -1,8 +1,10 @@
 //! Finding the checkpoint to run and the folder to write to.
 //!
 //! A checkpoint folder holds `state.json` (with the weights next to it); a training run folder
-//! holds one as `checkpoint/`. Without `--checkpoint` the newest run under `runs/` with a
-//! checkpoint is used, else the checkpoint shipped with the repository.
+//! holds the latest one as `checkpoint/` and the one of its best validation as `best/`. A run
+//! folder resolves to `best/` when there is one (the network that validated best), else to
+//! `checkpoint/`. Without `--checkpoint` the newest run under `runs/` with a checkpoint is used,
+//! else the checkpoint shipped with the repository.
 
 use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
@@ -15,8 +17,10 @@ pub const RUNS_DIR: &str = "runs";
 pub const SHIPPED_CHECKPOINT: &str = "checkpoints/small-synth";
 /// The file that marks a checkpoint folder.
 pub const STATE_FILE: &str = "state.json";
-/// The checkpoint folder inside a run folder.
+/// The latest checkpoint folder inside a run folder.
 pub const CHECKPOINT_DIR: &str = "checkpoint";
+/// The best-validation checkpoint folder inside a run folder.
+pub const BEST_DIR: &str = "best";
 
 /// How the checkpoint was found.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -78,17 +82,16 @@ pub fn resolve_checkpoint(
         })
 }
 
-/// The checkpoint folder of `dir`: `dir/checkpoint` for a run folder, `dir` itself for a
-/// checkpoint folder.
+/// The checkpoint folder of `dir`: `dir/best`, else `dir/checkpoint` for a run folder, `dir`
+/// itself for a checkpoint folder.
 pub fn checkpoint_in(dir: &Path) -> Option<PathBuf> {
-    let inner = dir.join(CHECKPOINT_DIR);
-    if inner.join(STATE_FILE).is_file() {
-        Some(inner)
-    } else if dir.join(STATE_FILE).is_file() {
-        Some(dir.to_path_buf())
-    } else {
-        None
-    }
+    [
+        dir.join(BEST_DIR),
+        dir.join(CHECKPOINT_DIR),
+        dir.to_path_buf(),
+    ]
+    .into_iter()
+    .find(|d| d.join(STATE_FILE).is_file())
 }
 
 fn given_checkpoint(path: &Path) -> Result<PathBuf> {
@@ -127,12 +130,12 @@ fn latest_run(runs: &Path) -> Result<Option<PathBuf>> {
         let Ok(modified) = state.metadata().and_then(|m| m.modified()) else {
             continue; // not a run with a checkpoint
         };
-        let candidate = (modified, dir.join(CHECKPOINT_DIR));
+        let candidate = (modified, dir);
         if best.as_ref().is_none_or(|b| candidate >= *b) {
             best = Some(candidate);
         }
     }
-    Ok(best.map(|(_, path)| path))
+    Ok(best.and_then(|(_, dir)| checkpoint_in(&dir)))
 }
 
 /// A fresh output folder `runs/infer-<unix seconds>` (with `-2`, `-3`… if taken); not created.
@@ -174,6 +177,13 @@ mod tests {
         let r = resolve_checkpoint(Some(&run), &none, &none).unwrap();
         assert_eq!(r.path, run.join(CHECKPOINT_DIR));
         assert_eq!(r.origin, CheckpointOrigin::Given);
+        let r = resolve_checkpoint(Some(&run.join(CHECKPOINT_DIR)), &none, &none).unwrap();
+        assert_eq!(r.path, run.join(CHECKPOINT_DIR));
+        // Once the run has a best-validation checkpoint, the run folder means that one; the
+        // latest stays reachable by its own folder.
+        make_checkpoint(&run.join(BEST_DIR));
+        let r = resolve_checkpoint(Some(&run), &none, &none).unwrap();
+        assert_eq!(r.path, run.join(BEST_DIR));
         let r = resolve_checkpoint(Some(&run.join(CHECKPOINT_DIR)), &none, &none).unwrap();
         assert_eq!(r.path, run.join(CHECKPOINT_DIR));
     }
@@ -222,6 +232,9 @@ mod tests {
         assert_eq!(r.path, runs.join("a").join(CHECKPOINT_DIR));
         assert_eq!(r.origin, CheckpointOrigin::LatestRun);
         assert_eq!(r.origin.to_string(), "newest run");
+        make_checkpoint(&runs.join("a").join(BEST_DIR));
+        let r = resolve_checkpoint(None, &runs, &shipped).unwrap();
+        assert_eq!(r.path, runs.join("a").join(BEST_DIR));
     }
 
     #[test]

@@ -5,6 +5,9 @@
 //! is then renamed to `checkpoint.prev/`, the new one renamed into place, and only then the
 //! previous one removed. At every instant one complete checkpoint exists: `checkpoint/`, or,
 //! after a crash between the two renames, `checkpoint.prev/`, which [`load`] falls back to.
+//!
+//! [`save_best`] writes `<run>/best/` the same way: the network and `state.json` of the
+//! validation with the highest HOTA so far, for inference (it has no optimizer state).
 
 use crate::durable::{sync_dir, write_synced};
 use crate::schedule::Schedule;
@@ -19,8 +22,12 @@ use std::path::{Path, PathBuf};
 
 /// Name of the complete checkpoint directory inside a run directory.
 pub const CHECKPOINT_DIR: &str = "checkpoint";
+/// Name of the best-validation checkpoint directory inside a run directory.
+pub const BEST_DIR: &str = "best";
 const TMP_DIR: &str = "checkpoint.tmp";
 const PREV_DIR: &str = "checkpoint.prev";
+const BEST_TMP_DIR: &str = "best.tmp";
+const BEST_PREV_DIR: &str = "best.prev";
 const MODEL_FILE: &str = "model.mpk";
 const OPTIMIZER_FILE: &str = "optimizer.mpk";
 const STATE_FILE: &str = "state.json";
@@ -53,6 +60,18 @@ pub struct TrainState {
     pub non_finite: NonFiniteCounters,
     /// The run's full configuration.
     pub config: serde_json::Value,
+    /// The validation with the highest HOTA so far (its network is in `best/`).
+    #[serde(default)]
+    pub best: Option<BestValidation>,
+}
+
+/// The step and HOTA of the best validation.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct BestValidation {
+    /// Step of the validation.
+    pub step: u64,
+    /// Its HOTA in `[0, 1]`.
+    pub hota: f64,
 }
 
 /// Records and state read back from a checkpoint.
@@ -76,28 +95,50 @@ where
     M: AutodiffModule<B>,
     O: Optimizer<M, B>,
 {
-    let tmp = run_dir.join(TMP_DIR);
-    if tmp.exists() {
-        // Left by a crash during an earlier save: it was never the checkpoint of record.
-        fs::remove_dir_all(&tmp).map_err(|e| TrainError::io(&tmp, e))?;
-    }
-    fs::create_dir_all(&tmp).map_err(|e| TrainError::io(&tmp, e))?;
+    let tmp = fresh_dir(&run_dir.join(TMP_DIR))?;
     write_record::<B, _>(&tmp.join(MODEL_FILE), model.clone().into_record())?;
     write_record::<B, _>(&tmp.join(OPTIMIZER_FILE), optim.to_record())?;
-    let state_path = tmp.join(STATE_FILE);
+    write_state(&tmp, state)?;
+    commit(run_dir, &tmp, CHECKPOINT_DIR, PREV_DIR)
+}
+
+/// Writes `model` and `state` into `run_dir/best/` atomically; returns that directory.
+pub fn save_best<B, M>(run_dir: &Path, model: &M, state: &TrainState) -> Result<PathBuf>
+where
+    B: AutodiffBackend,
+    M: AutodiffModule<B>,
+{
+    let tmp = fresh_dir(&run_dir.join(BEST_TMP_DIR))?;
+    write_record::<B, _>(&tmp.join(MODEL_FILE), model.clone().into_record())?;
+    write_state(&tmp, state)?;
+    commit(run_dir, &tmp, BEST_DIR, BEST_PREV_DIR)
+}
+
+/// An empty `dir`; one left by a crash during an earlier save was never the checkpoint of
+/// record, so it is removed.
+fn fresh_dir(dir: &Path) -> Result<PathBuf> {
+    if dir.exists() {
+        fs::remove_dir_all(dir).map_err(|e| TrainError::io(dir, e))?;
+    }
+    fs::create_dir_all(dir).map_err(|e| TrainError::io(dir, e))?;
+    Ok(dir.to_path_buf())
+}
+
+fn write_state(dir: &Path, state: &TrainState) -> Result<()> {
+    let state_path = dir.join(STATE_FILE);
     let json = serde_json::to_vec_pretty(state).map_err(|e| TrainError::Json {
         path: state_path.clone(),
         source: e,
     })?;
     write_synced(&state_path, &json)?;
-    sync_dir(&tmp)?;
-    commit(run_dir, &tmp)
+    sync_dir(dir)
 }
 
-/// Swaps the finished temporary directory in, keeping the previous one until it is in place.
-fn commit(run_dir: &Path, tmp: &Path) -> Result<PathBuf> {
-    let current = run_dir.join(CHECKPOINT_DIR);
-    let prev = run_dir.join(PREV_DIR);
+/// Swaps the finished temporary directory in as `name`, keeping the previous one as `prev`
+/// until the new one is in place.
+fn commit(run_dir: &Path, tmp: &Path, name: &str, prev: &str) -> Result<PathBuf> {
+    let current = run_dir.join(name);
+    let prev = run_dir.join(prev);
     if current.exists() {
         if prev.exists() {
             fs::remove_dir_all(&prev).map_err(|e| TrainError::io(&prev, e))?;
@@ -191,6 +232,7 @@ mod tests {
             schedule: Schedule::new(config, 6).unwrap(),
             non_finite: NonFiniteCounters::default(),
             config: serde_json::json!({"preset": "test"}),
+            best: None,
         }
     }
 
@@ -267,6 +309,31 @@ mod tests {
         }
         assert_ne!(weights(&half), initial, "training must change the weights");
         assert_ne!(weights(&half), a);
+    }
+
+    #[test]
+    fn best_checkpoint_holds_the_network_and_its_state() {
+        let run = tempfile::tempdir().unwrap();
+        let model = LinearConfig::new(3, 2).init::<B>(&Default::default());
+        let mut s = state(4);
+        s.best = Some(BestValidation { step: 4, hota: 0.4 });
+        save_best(run.path(), &model, &s).unwrap();
+        let dir = save_best(run.path(), &model, &s).unwrap();
+        assert_eq!(dir, run.path().join(BEST_DIR));
+        assert!(dir.join(MODEL_FILE).is_file() && !dir.join(OPTIMIZER_FILE).exists());
+        assert!(!run.path().join(BEST_TMP_DIR).exists());
+        assert!(!run.path().join(BEST_PREV_DIR).exists());
+        assert_eq!(read_state(&dir.join(STATE_FILE)).unwrap(), s);
+        // It is not a checkpoint to resume from.
+        assert!(load_state(run.path()).is_err());
+    }
+
+    #[test]
+    fn states_written_before_best_was_recorded_still_load() {
+        let mut json = serde_json::to_value(state(2)).unwrap();
+        json.as_object_mut().unwrap().remove("best");
+        let back: TrainState = serde_json::from_value(json).unwrap();
+        assert_eq!(back, state(2));
     }
 
     fn saved_run() -> tempfile::TempDir {

@@ -8,7 +8,7 @@ use anyhow::{Context, Result, bail};
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 use omnitrack_model::preset::Preset;
-use omnitrack_train::checkpoint::{CHECKPOINT_DIR, read_state};
+use omnitrack_train::checkpoint::{BEST_DIR, CHECKPOINT_DIR, read_state};
 use omnitrack_train::config::{Budget, DataSource, TrainConfig};
 use omnitrack_train::log::ValidationMetrics;
 use omnitrack_train::step::ClipStats;
@@ -131,6 +131,14 @@ fn run(cli: Cli) -> Result<()> {
         "checkpoint: {}",
         summary.run_dir.join(CHECKPOINT_DIR).display()
     );
+    if let Some(best) = summary.best {
+        println!(
+            "best validation: HOTA {:.2} at step {}, network in {} (what infer uses)",
+            100.0 * best.hota,
+            best.step,
+            summary.run_dir.join(BEST_DIR).display()
+        );
+    }
     Ok(())
 }
 

@@ -15,7 +15,7 @@ use omnitrack_infer::Mode;
 use omnitrack_model::omnitrack::OmniTrack;
 use omnitrack_model::ops::TrackerBackend;
 
-use crate::checkpoint::{self, NonFiniteCounters, TrainState};
+use crate::checkpoint::{self, BestValidation, NonFiniteCounters, TrainState};
 use crate::config::{Budget, TrainConfig};
 use crate::data::RunData;
 use crate::log::{CsvLog, LogTable, VALIDATION_COLUMNS, ValidationMetrics};
@@ -61,6 +61,8 @@ pub struct RunSummary {
     pub steps: u64,
     /// The last validation.
     pub validation: Option<ValidationMetrics>,
+    /// The best validation (its network is in `best/`).
+    pub best: Option<BestValidation>,
     /// Skipped non-finite steps.
     pub non_finite: u64,
     /// Wall-clock seconds of this invocation.
@@ -173,6 +175,7 @@ where
         Ok(RunSummary {
             steps: self.state.step,
             validation: self.last_validation.map(|v| v.1),
+            best: self.state.best,
             non_finite: self.state.non_finite.total,
             seconds: self.started.elapsed().as_secs_f64(),
             run_dir: self.run_dir.clone(),
@@ -299,6 +302,13 @@ where
         };
         self.val_log.append(self.state.step, &metrics.values())?;
         self.last_validation = Some((self.state.step, metrics));
+        if self.state.best.is_none_or(|b| metrics.hota > b.hota) {
+            self.state.best = Some(BestValidation {
+                step: self.state.step,
+                hota: metrics.hota,
+            });
+            checkpoint::save_best::<B, _>(&self.run_dir, &self.model, &self.state)?;
+        }
         progress.validated(self.state.step, &metrics);
         self.plot()
     }
@@ -335,6 +345,7 @@ fn fresh_state(config: &TrainConfig) -> Result<TrainState> {
         non_finite: NonFiniteCounters::default(),
         config: serde_json::to_value(config)
             .map_err(|e| TrainError::InvalidInput(e.to_string()))?,
+        best: None,
     })
 }
 

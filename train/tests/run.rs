@@ -9,10 +9,12 @@ use std::time::{Duration, Instant};
 const STEPS: &str = "16";
 
 fn train(out: &Path) -> Command {
-    train_steps(out, STEPS)
+    train_steps(out, STEPS, "0")
 }
 
-fn train_steps(out: &Path, steps: &str) -> Command {
+/// A tiny run of `steps` steps on one 24-frame training sequence and `val_sequences` held-out
+/// ones.
+fn train_steps(out: &Path, steps: &str, val_sequences: &str) -> Command {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_train"));
     cmd.args([
         "--preset",
@@ -24,7 +26,7 @@ fn train_steps(out: &Path, steps: &str) -> Command {
         "--train-sequences",
         "1",
         "--val-sequences",
-        "0",
+        val_sequences,
         "--frames",
         "24",
         "--quiet",
@@ -112,7 +114,7 @@ fn a_diverging_run_stops_with_its_checkpoint_intact() {
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("diverging");
     // A learning rate of 1e30 blows the weights up after the first update.
-    let out = train_steps(&run, "200")
+    let out = train_steps(&run, "200", "0")
         .args(["--lr", "1e30"])
         .output()
         .unwrap();
@@ -131,4 +133,36 @@ fn a_diverging_run_stops_with_its_checkpoint_intact() {
     );
     // The checkpoint on disk is a complete one that a resume can read.
     assert!(checkpoint_step(&run).is_some());
+}
+
+#[test]
+fn a_validated_run_keeps_its_best_network_for_inference() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let out = train_steps(&run, "4", "1").output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let best = run.join("best");
+    assert!(best.join("model.mpk").is_file());
+    assert!(
+        !best.join("optimizer.mpk").exists(),
+        "best/ is not for resuming"
+    );
+    let text = std::fs::read_to_string(best.join("state.json")).unwrap();
+    let state: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(state["best"]["step"], 4);
+    let val = std::fs::read_to_string(run.join("val.csv")).unwrap();
+    let hota: f64 = val
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .nth(1)
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert_eq!(state["best"]["hota"].as_f64(), Some(hota));
 }
