@@ -167,12 +167,25 @@ impl<B: TrackerBackend> FrameModel for NetworkTracker<B> {
         };
         let out = self.model.forward(input).map_err(network_error)?;
         self.frame += 1;
-        self.outputs(&out)
+        let mut outputs = self.outputs(&out)?;
+        if !self.model.uses_flexitrack() {
+            outputs.track_outputs = untracked(live, self.embedding_dim());
+        }
+        Ok(outputs)
     }
 
     fn embedding_dim(&self) -> usize {
         self.model.hidden_dim()
     }
+}
+
+/// The track outputs of a network without FlexiTrack instances (the ablation): nothing follows
+/// a tracklet, so each gets a zero-score output at its anchor and is continued only through the
+/// candidates (TBD association, E2E re-entry).
+fn untracked(live: &[LiveTracklet<'_>], d: usize) -> Vec<DecoderOutput> {
+    live.iter()
+        .map(|t| DecoderOutput::new(t.anchor, 0.0, vec![0.0; d]))
+        .collect()
 }
 
 /// An embedding of the right length (a tracklet born from a scripted source may have none).
@@ -254,6 +267,35 @@ pub fn load_tracker<B: TrackerBackend>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use burn::backend::NdArray;
+    use omnitrack_model::preset::Preset;
+
+    #[test]
+    fn without_flexitrack_every_live_tracklet_still_gets_a_track_output() {
+        let mut config = Preset::Tiny.config();
+        config.use_flexitrack = false;
+        let device = Default::default();
+        let model = config.init::<NdArray<f32>>(&device).unwrap();
+        let mut tracker = NetworkTracker::new(model, 0.1, device);
+        tracker.begin_sequence(256, 64).unwrap();
+        let anchor = BBox::new(40.0, 10.0, 12.0, 30.0);
+        let live: Vec<LiveTracklet<'_>> = (1..=2)
+            .map(|id| LiveTracklet {
+                id,
+                state: TrackState::Tracked,
+                anchor,
+                embedding: &[],
+                score: 0.9,
+            })
+            .collect();
+        let out = tracker.step(&RgbImage::new(256, 64), &live).unwrap();
+        assert_eq!(out.track_outputs.len(), 2);
+        let d = tracker.embedding_dim();
+        for o in &out.track_outputs {
+            assert_eq!((o.bbox, o.score, o.embedding.len()), (anchor, 0.0, d));
+        }
+        assert!(!out.candidates.is_empty());
+    }
 
     #[test]
     fn boxes_map_to_source_pixels_and_never_exceed_the_panorama() {

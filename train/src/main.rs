@@ -249,10 +249,10 @@ fn metrics_line(m: &ValidationMetrics) -> String {
     )
 }
 
-/// The progress bar: step, loss, it/s, ETA.
+/// The progress bar: step, loss, it/s, ETA. Hidden with `--quiet` or when stderr is not a
+/// terminal; its lines (validations, notes) are then printed plainly, so logs keep them.
 struct Bar {
     bar: ProgressBar,
-    quiet: bool,
 }
 
 impl Bar {
@@ -265,7 +265,7 @@ impl Bar {
         let style = ProgressStyle::with_template("{bar:30} {pos}/{len} {msg} {per_sec} ETA {eta}")
             .unwrap_or_else(|_| ProgressStyle::default_bar());
         bar.set_style(style);
-        Self { bar, quiet }
+        Self { bar }
     }
 }
 
@@ -277,14 +277,19 @@ impl Progress for Bar {
     }
 
     fn validated(&mut self, step: u64, metrics: &ValidationMetrics) {
-        self.bar
-            .println(format!("step {step}: {}", metrics_line(metrics)));
-        if self.quiet {
-            println!("step {step}: {}", metrics_line(metrics));
+        let line = format!("step {step}: {}", metrics_line(metrics));
+        if self.bar.is_hidden() {
+            println!("{line}");
+        } else {
+            self.bar.println(line);
         }
     }
 
     fn note(&mut self, message: &str) {
-        self.bar.println(message);
+        if self.bar.is_hidden() {
+            eprintln!("{message}");
+        } else {
+            self.bar.println(message);
+        }
     }
 }
