@@ -5,7 +5,7 @@
 //! Field names follow torchvision (`conv1`, `bn1`, `layer1.0.conv1`, …) so that ImageNet weights map
 //! onto the module with few renames (see [`crate::backbone::torchvision`]).
 
-use burn::module::Initializer;
+use burn::module::{Initializer, Param};
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
@@ -159,7 +159,7 @@ impl<B: Backend> ResNet<B> {
     ///   `s5`: `[batch, C5, ⌈H/32⌉, ⌈W/32⌉]` with `[C3, C4, C5]` = [`ResNet::out_channels`]
     ///   (`[512, 1024, 2048]` for the standard ResNet-50, `[128, 256, 512]` for ResNet-18/34).
     pub fn forward(&self, image: Tensor<B, 4>) -> ResNetFeatures<B> {
-        let x = relu(norm(&self.bn1, self.conv1.forward(image), self.norm_mode));
+        let x = relu(conv_norm(&self.conv1, &self.bn1, image, self.norm_mode));
         let x = self.maxpool.forward(x);
         let x = self.run_stage(&self.layer1, x);
         let s3 = self.run_stage(&self.layer2, x);
@@ -248,13 +248,13 @@ impl<B: Backend> ResidualBlock<B> {
 
     fn forward(&self, x: Tensor<B, 4>, mode: BatchNormMode) -> Tensor<B, 4> {
         let identity = match &self.downsample {
-            Some(d) => norm(&d.bn, d.conv.forward(x.clone()), mode),
+            Some(d) => conv_norm(&d.conv, &d.bn, x.clone(), mode),
             None => x.clone(),
         };
-        let y = relu(norm(&self.bn1, self.conv1.forward(x), mode));
-        let y = norm(&self.bn2, self.conv2.forward(y), mode);
+        let y = relu(conv_norm(&self.conv1, &self.bn1, x, mode));
+        let y = conv_norm(&self.conv2, &self.bn2, y, mode);
         let y = match (&self.conv3, &self.bn3) {
-            (Some(c), Some(b)) => norm(b, c.forward(relu(y)), mode),
+            (Some(c), Some(b)) => conv_norm(c, b, relu(y), mode),
             _ => y,
         };
         relu(y + identity)
@@ -289,21 +289,56 @@ fn conv<B: Backend>(
         .init(device)
 }
 
-/// BatchNorm in the given mode; `FrozenStats` folds the running statistics into a per-channel
+/// A convolution and the BatchNorm after it. Without autodiff (inference) the BatchNorm uses
+/// its running statistics in either mode, so it is folded into the convolution's kernel and
+/// bias: one convolution instead of a convolution and four broadcast element-wise passes over
+/// its output, which took about a quarter of a small-preset inference frame on Flex.
+fn conv_norm<B: Backend>(
+    conv: &Conv2d<B>,
+    bn: &BatchNorm<B>,
+    x: Tensor<B, 4>,
+    mode: BatchNormMode,
+) -> Tensor<B, 4> {
+    if B::ad_enabled(&x.device()) {
+        return norm(bn, conv.forward(x), mode);
+    }
+    let (scale, shift) = running_affine(bn, &x.device());
+    let c = scale.dims()[0];
+    let bias = match &conv.bias {
+        Some(b) => b.val() * scale.clone() + shift,
+        None => shift,
+    };
+    let folded = Conv2d {
+        weight: Param::from_tensor(conv.weight.val() * scale.reshape([c, 1, 1, 1])),
+        bias: Some(Param::from_tensor(bias)),
+        ..conv.clone()
+    };
+    folded.forward(x)
+}
+
+/// BatchNorm in the given mode; `FrozenStats` applies the running statistics as a per-channel
 /// affine map so no statistics are computed or updated.
 fn norm<B: Backend>(bn: &BatchNorm<B>, x: Tensor<B, 4>, mode: BatchNormMode) -> Tensor<B, 4> {
     match mode {
         BatchNormMode::Batch => bn.forward(x),
         BatchNormMode::FrozenStats => {
-            let device = x.device();
             let c = x.dims()[1];
-            let mean = bn.running_mean.value().to_device(&device);
-            let var = bn.running_var.value().to_device(&device);
-            let scale = bn.gamma.val() / (var + bn.epsilon).sqrt();
-            let shift = bn.beta.val() - mean * scale.clone();
+            let (scale, shift) = running_affine(bn, &x.device());
             x * scale.reshape([1, c, 1, 1]) + shift.reshape([1, c, 1, 1])
         }
     }
+}
+
+/// The per-channel `(scale, shift)` that BatchNorm with its running statistics applies.
+fn running_affine<B: Backend>(
+    bn: &BatchNorm<B>,
+    device: &B::Device,
+) -> (Tensor<B, 1>, Tensor<B, 1>) {
+    let mean = bn.running_mean.value().to_device(device);
+    let var = bn.running_var.value().to_device(device);
+    let scale = bn.gamma.val() / (var + bn.epsilon).sqrt();
+    let shift = bn.beta.val() - mean * scale.clone();
+    (scale, shift)
 }
 
 #[cfg(test)]
@@ -311,7 +346,7 @@ mod tests {
     use super::*;
     use crate::testing::{TestAutodiff, assert_every_param_has_grad, copy_weights};
     use burn::backend::{Autodiff, Flex, NdArray};
-    use burn::module::RunningState;
+    use burn::module::{AutodiffModule, RunningState};
     use burn::tensor::{Distribution, Tolerance};
     use burn_store::ModuleSnapshot;
 
@@ -408,6 +443,66 @@ mod tests {
             .value()
             .into_data()
             .assert_eq(&TensorData::from([1.0f32, -2.0]), false);
+    }
+
+    #[test]
+    fn folded_inference_equals_conv_then_batchnorm() {
+        // Random running statistics, γ, β and conv biases; the reference is the unfolded
+        // path that autodiff takes (FrozenStats = the running statistics, as inference uses).
+        let device = Default::default();
+        let cfg = ResNetConfig::new(ResNetDepth::R18).with_base_width(4);
+        let mut net = cfg
+            .clone()
+            .with_norm_mode(BatchNormMode::FrozenStats)
+            .init::<TestAutodiff>(&device)
+            .unwrap();
+        let random = |n: usize, lo: f64, hi: f64| {
+            Tensor::<TestAutodiff, 1>::random([n], Distribution::Uniform(lo, hi), &device)
+        };
+        let perturb = |bn: &mut BatchNorm<TestAutodiff>| {
+            let c = bn.gamma.dims()[0];
+            bn.running_mean = RunningState::new(random(c, -0.5, 0.5));
+            bn.running_var = RunningState::new(random(c, 0.2, 2.0));
+            bn.gamma = Param::from_tensor(random(c, 0.5, 1.5));
+            bn.beta = Param::from_tensor(random(c, -0.2, 0.2));
+        };
+        perturb(&mut net.bn1);
+        net.conv1.bias = Some(Param::from_tensor(random(
+            net.conv1.weight.dims()[0],
+            -0.1,
+            0.1,
+        )));
+        for block in net
+            .layer1
+            .iter_mut()
+            .chain(&mut net.layer2)
+            .chain(&mut net.layer3)
+        {
+            perturb(&mut block.bn1);
+            perturb(&mut block.bn2);
+            if let Some(d) = block.downsample.as_mut() {
+                perturb(&mut d.bn);
+            }
+        }
+        let x = Tensor::<TestAutodiff, 4>::random(
+            [1, 3, 64, 96],
+            Distribution::Normal(0.0, 0.5),
+            &device,
+        );
+        let reference = net.forward(x.clone());
+        let inference = net.valid().with_norm_mode(BatchNormMode::Batch);
+        let folded = inference.forward(x.inner());
+        let peak = reference.s5.clone().abs().max().into_scalar();
+        assert!(peak > 0.01, "S5 peak {peak}");
+        for (a, b) in [
+            (reference.s3, folded.s3),
+            (reference.s4, folded.s4),
+            (reference.s5, folded.s5),
+        ] {
+            a.inner()
+                .into_data()
+                .assert_approx_eq::<f32>(&b.into_data(), Tolerance::absolute(1e-4));
+        }
     }
 
     fn grads_reach_all(mode: BatchNormMode) {

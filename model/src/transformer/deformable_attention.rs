@@ -127,7 +127,7 @@ impl<B: BilinearSamplingBackend> MultiScaleDeformableAttention<B> {
         let weights = softmax(self.weights.forward(query).reshape([b, q, h, l * p]), 3)
             .reshape([b, q, h, l, p])
             .permute([0, 2, 1, 4, 3])
-            .reshape([b * h, q * p, l, 1]);
+            .reshape([b * h * q, 1, p * l]);
         let s = value.dims()[1];
         let value = self
             .value_proj
@@ -135,10 +135,11 @@ impl<B: BilinearSamplingBackend> MultiScaleDeformableAttention<B> {
             .reshape([b, s, h, d / h])
             .swap_dims(1, 2)
             .reshape([b * h, s, d / h]);
-        let sampled = sample_levels(value, shapes, locations)? * weights;
-        let heads = sampled
-            .reshape([b * h, q, p * l, d / h])
-            .sum_dim(2)
+        // The attention-weighted sum over points and levels as one batched [1, P·L] × [P·L, d/h]
+        // product per head and query.
+        let sampled = sample_levels(value, shapes, locations)?.reshape([b * h * q, p * l, d / h]);
+        let heads = weights
+            .matmul(sampled)
             .reshape([b, h, q, d / h])
             .swap_dims(1, 2)
             .reshape([b, q, d]);
