@@ -58,8 +58,10 @@ pub struct NetworkTracker<B: Backend> {
 }
 
 impl<B: TrackerBackend> NetworkTracker<B> {
-    /// Wraps a network whose frames are extended by `extend_fraction` of their width.
+    /// Wraps a network whose frames are extended by `extend_fraction` of their width; its
+    /// BatchNorms are folded into the convolutions for inference.
     pub fn new(model: OmniTrack<B>, extend_fraction: f64, device: B::Device) -> Self {
+        let model = model.fold_batchnorm();
         let [h, w] = model.input_size();
         let clip = ClipConfig {
             input_height: h,

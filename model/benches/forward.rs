@@ -58,8 +58,9 @@ fn main() {
     };
     let device = Default::default();
     let config = a.preset.config();
+    // Folded as `infer` runs it.
     let model = match config.init::<Flex>(&device) {
-        Ok(m) => m,
+        Ok(m) => m.fold_batchnorm(),
         Err(e) => {
             eprintln!("error: {e}");
             std::process::exit(1);

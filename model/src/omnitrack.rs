@@ -255,6 +255,13 @@ impl<B: Backend> OmniTrack<B> {
         self.d_model
     }
 
+    /// The network for inference with the backbone's BatchNorms folded into its convolutions
+    /// ([`ResNet::fold_batchnorm`]); the same function, fewer passes per frame.
+    pub fn fold_batchnorm(mut self) -> Self {
+        self.backbone = self.backbone.fold_batchnorm();
+        self
+    }
+
     /// Whether FlexiTrack instances are fed back (the ablation switch).
     pub fn uses_flexitrack(&self) -> bool {
         self.use_flexitrack

@@ -5,7 +5,7 @@
 //! Field names follow torchvision (`conv1`, `bn1`, `layer1.0.conv1`, …) so that ImageNet weights map
 //! onto the module with few renames (see [`crate::backbone::torchvision`]).
 
-use burn::module::{Initializer, Param};
+use burn::module::{Initializer, Param, RunningState};
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
@@ -58,6 +58,9 @@ pub enum BatchNormMode {
     /// Always the stored running statistics, never updated; γ and β stay trainable. For batch-1
     /// training on pretrained weights, where batch statistics of one image are too noisy.
     FrozenStats,
+    /// Already folded into the convolutions by [`ResNet::fold_batchnorm`]: the norms are
+    /// skipped. For inference only.
+    Folded,
 }
 
 /// Configuration of a [`ResNet`].
@@ -186,6 +189,26 @@ impl<B: Backend> ResNet<B> {
         self
     }
 
+    /// Folds every BatchNorm's running statistics, γ and β into the convolution before it, once,
+    /// and skips the norms from then on ([`BatchNormMode::Folded`]): the network computes the
+    /// same function as inference with running statistics, with fewer passes over the
+    /// activations. The norms are reset to the identity, so a record saved from the folded
+    /// network still computes that function in the other modes.
+    pub fn fold_batchnorm(mut self) -> Self {
+        fold(&mut self.conv1, &mut self.bn1);
+        for block in self
+            .layer1
+            .iter_mut()
+            .chain(&mut self.layer2)
+            .chain(&mut self.layer3)
+            .chain(&mut self.layer4)
+        {
+            block.fold_batchnorm();
+        }
+        self.norm_mode = BatchNormMode::Folded;
+        self
+    }
+
     fn run_stage(&self, layer: &[ResidualBlock<B>], x: Tensor<B, 4>) -> Tensor<B, 4> {
         layer
             .iter()
@@ -246,6 +269,17 @@ impl<B: Backend> ResidualBlock<B> {
         self.conv3.as_ref().unwrap_or(&self.conv2).weight.dims()[0]
     }
 
+    fn fold_batchnorm(&mut self) {
+        fold(&mut self.conv1, &mut self.bn1);
+        fold(&mut self.conv2, &mut self.bn2);
+        if let (Some(c), Some(b)) = (self.conv3.as_mut(), self.bn3.as_mut()) {
+            fold(c, b);
+        }
+        if let Some(d) = self.downsample.as_mut() {
+            fold(&mut d.conv, &mut d.bn);
+        }
+    }
+
     fn forward(&self, x: Tensor<B, 4>, mode: BatchNormMode) -> Tensor<B, 4> {
         let identity = match &self.downsample {
             Some(d) => conv_norm(&d.conv, &d.bn, x.clone(), mode),
@@ -299,21 +333,40 @@ fn conv_norm<B: Backend>(
     x: Tensor<B, 4>,
     mode: BatchNormMode,
 ) -> Tensor<B, 4> {
-    if B::ad_enabled(&x.device()) {
-        return norm(bn, conv.forward(x), mode);
+    if mode == BatchNormMode::Folded {
+        conv.forward(x)
+    } else if B::ad_enabled(&x.device()) {
+        norm(bn, conv.forward(x), mode)
+    } else {
+        folded(conv, bn).forward(x)
     }
-    let (scale, shift) = running_affine(bn, &x.device());
+}
+
+/// `conv` with `bn`'s running-statistics affine map folded into its kernel and bias.
+fn folded<B: Backend>(conv: &Conv2d<B>, bn: &BatchNorm<B>) -> Conv2d<B> {
+    let (scale, shift) = running_affine(bn, &conv.weight.device());
     let c = scale.dims()[0];
     let bias = match &conv.bias {
         Some(b) => b.val() * scale.clone() + shift,
         None => shift,
     };
-    let folded = Conv2d {
+    Conv2d {
         weight: Param::from_tensor(conv.weight.val() * scale.reshape([c, 1, 1, 1])),
         bias: Some(Param::from_tensor(bias)),
         ..conv.clone()
-    };
-    folded.forward(x)
+    }
+}
+
+/// Folds `bn` into `conv` in place and resets `bn` to the identity (γ 1, β 0, mean 0, and a
+/// variance that makes `var + ε` exactly 1).
+fn fold<B: Backend>(conv: &mut Conv2d<B>, bn: &mut BatchNorm<B>) {
+    *conv = folded(conv, bn);
+    let device = conv.weight.device();
+    let c = bn.gamma.dims()[0];
+    bn.gamma = Param::from_tensor(Tensor::ones([c], &device));
+    bn.beta = Param::from_tensor(Tensor::zeros([c], &device));
+    bn.running_mean = RunningState::new(Tensor::zeros([c], &device));
+    bn.running_var = RunningState::new(Tensor::full([c], 1.0 - bn.epsilon, &device));
 }
 
 /// BatchNorm in the given mode; `FrozenStats` applies the running statistics as a per-channel
@@ -321,6 +374,7 @@ fn conv_norm<B: Backend>(
 fn norm<B: Backend>(bn: &BatchNorm<B>, x: Tensor<B, 4>, mode: BatchNormMode) -> Tensor<B, 4> {
     match mode {
         BatchNormMode::Batch => bn.forward(x),
+        BatchNormMode::Folded => x,
         BatchNormMode::FrozenStats => {
             let c = x.dims()[1];
             let (scale, shift) = running_affine(bn, &x.device());
@@ -346,7 +400,7 @@ mod tests {
     use super::*;
     use crate::testing::{TestAutodiff, assert_every_param_has_grad, copy_weights};
     use burn::backend::{Autodiff, Flex, NdArray};
-    use burn::module::{AutodiffModule, RunningState};
+    use burn::module::AutodiffModule;
     use burn::tensor::{Distribution, Tolerance};
     use burn_store::ModuleSnapshot;
 
@@ -491,7 +545,19 @@ mod tests {
         );
         let reference = net.forward(x.clone());
         let inference = net.valid().with_norm_mode(BatchNormMode::Batch);
-        let folded = inference.forward(x.inner());
+        let per_frame = inference.forward(x.clone().inner());
+        let once = inference.fold_batchnorm();
+        assert_eq!(once.norm_mode(), BatchNormMode::Folded);
+        let folded = once.forward(x.clone().inner());
+        // The identity norms left behind keep the function in the other modes.
+        let unfolded = once.with_norm_mode(BatchNormMode::Batch).forward(x.inner());
+        for (a, b) in [(&per_frame, &folded), (&unfolded, &folded)] {
+            for (a, b) in [(&a.s3, &b.s3), (&a.s4, &b.s4), (&a.s5, &b.s5)] {
+                a.clone()
+                    .into_data()
+                    .assert_approx_eq::<f32>(&b.clone().into_data(), Tolerance::absolute(1e-5));
+            }
+        }
         let peak = reference.s5.clone().abs().max().into_scalar();
         assert!(peak > 0.01, "S5 peak {peak}");
         for (a, b) in [
