@@ -302,7 +302,8 @@ where
         };
         self.val_log.append(self.state.step, &metrics.values())?;
         self.last_validation = Some((self.state.step, metrics));
-        if self.state.best.is_none_or(|b| metrics.hota > b.hota) {
+        // Ties go to the later network: it has trained longer for the same score.
+        if self.state.best.is_none_or(|b| metrics.hota >= b.hota) {
             self.state.best = Some(BestValidation {
                 step: self.state.step,
                 hota: metrics.hota,

@@ -139,7 +139,9 @@ fn a_diverging_run_stops_with_its_checkpoint_intact() {
 fn a_validated_run_keeps_its_best_network_for_inference() {
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("run");
-    let out = train_steps(&run, "4", "1").output().unwrap();
+    // A validation after every step: with equal scores the best is the latest of them.
+    let mut cmd = train_steps(&run, "4", "1");
+    let out = cmd.args(["--validate-every", "0"]).output().unwrap();
     assert!(
         out.status.success(),
         "{}",
@@ -153,16 +155,18 @@ fn a_validated_run_keeps_its_best_network_for_inference() {
     );
     let text = std::fs::read_to_string(best.join("state.json")).unwrap();
     let state: serde_json::Value = serde_json::from_str(&text).unwrap();
-    assert_eq!(state["best"]["step"], 4);
     let val = std::fs::read_to_string(run.join("val.csv")).unwrap();
-    let hota: f64 = val
+    let rows: Vec<(u64, f64)> = val
         .lines()
-        .nth(1)
-        .unwrap()
-        .split(',')
-        .nth(1)
-        .unwrap()
-        .parse()
-        .unwrap();
-    assert_eq!(state["best"]["hota"].as_f64(), Some(hota));
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[0].parse().unwrap(), f[1].parse().unwrap())
+        })
+        .collect();
+    assert_eq!(rows.len(), 4, "{val}");
+    let top = rows.iter().map(|r| r.1).fold(f64::MIN, f64::max);
+    let latest_top = rows.iter().filter(|r| r.1 == top).map(|r| r.0).max();
+    assert_eq!(state["best"]["step"].as_u64(), latest_top);
+    assert_eq!(state["best"]["hota"].as_f64(), Some(top));
 }
