@@ -57,7 +57,7 @@ impl Default for EnsembleConfig {
 }
 
 impl EnsembleConfig {
-    /// Checks that both thresholds lie in `[0, 1]`.
+    /// Checks that every threshold lies in `[0, 1]`.
     pub fn validate(&self) -> Result<()> {
         check_range("ensemble.support_iou", self.support_iou, 0.0, 1.0)?;
         check_range("ensemble.support_score", self.support_score, 0.0, 1.0)?;
