@@ -73,15 +73,13 @@ impl ManagerConfig {
     /// fields are an error (a misspelt threshold would otherwise be ignored), and the result
     /// is validated.
     pub fn from_json_file(path: &Path) -> Result<Self> {
+        let fail = |message: String| InferError::ConfigFile {
+            path: path.to_path_buf(),
+            message,
+        };
         let text = std::fs::read_to_string(path).map_err(|e| InferError::io(path, &e))?;
-        let config: Self = serde_json::from_str(&text).map_err(|e| InferError::ConfigFile {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
-        config.validate().map_err(|e| InferError::ConfigFile {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
+        let config: Self = serde_json::from_str(&text).map_err(|e| fail(e.to_string()))?;
+        config.validate().map_err(|e| fail(e.to_string()))?;
         Ok(config)
     }
 
