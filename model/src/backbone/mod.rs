@@ -1,6 +1,7 @@
 //! The image backbone: a ResNet returning the stride-8/16/32 maps S3, S4, S5, and the loader of
 //! torchvision ImageNet weights.
 
+pub mod batch_stats;
 pub mod resnet;
 pub mod torchvision;
 

@@ -12,6 +12,8 @@ use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
 use burn::prelude::*;
 use burn::tensor::activation::relu;
 
+use super::batch_stats::batch_norm_train;
+
 /// Errors building a ResNet from its configuration.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
 pub enum ResNetError {
@@ -369,11 +371,11 @@ fn fold<B: Backend>(conv: &mut Conv2d<B>, bn: &mut BatchNorm<B>) {
     bn.running_var = RunningState::new(Tensor::full([c], 1.0 - bn.epsilon, &device));
 }
 
-/// BatchNorm in the given mode; `FrozenStats` applies the running statistics as a per-channel
-/// affine map so no statistics are computed or updated.
+/// BatchNorm in the given mode under autodiff (training); `FrozenStats` applies the running
+/// statistics as a per-channel affine map so no statistics are computed or updated.
 fn norm<B: Backend>(bn: &BatchNorm<B>, x: Tensor<B, 4>, mode: BatchNormMode) -> Tensor<B, 4> {
     match mode {
-        BatchNormMode::Batch => bn.forward(x),
+        BatchNormMode::Batch => batch_norm_train(bn, x),
         BatchNormMode::Folded => x,
         BatchNormMode::FrozenStats => {
             let c = x.dims()[1];
