@@ -123,7 +123,9 @@ mod tests {
         let device = Default::default();
         let (bn, _) = norms(2, &device);
         let x = Tensor::<B, 4>::random([2, 2, 4, 6], Distribution::Normal(3.0, 5.0), &device);
-        let y = batch_norm_train(&bn, x).swap_dims(0, 1).reshape([2, 2 * 24]);
+        let y = batch_norm_train(&bn, x)
+            .swap_dims(0, 1)
+            .reshape([2, 2 * 24]);
         let (var, mean) = y.var_mean_bias(1);
         assert_close(mean.reshape([2]), bn.beta.val());
         let gamma = bn.gamma.val();
