@@ -85,6 +85,16 @@ pub struct TrainConfig {
     pub data: DataSource,
     /// Clip decoding threads.
     pub workers: usize,
+    /// Training frames over which the backbone's BatchNorm statistics are re-estimated before
+    /// each validation, and so before the best and the last checkpoint
+    /// (`omnitrack_model::backbone::precise_stats`); 0 keeps the running averages.
+    #[serde(default = "default_calibration_frames")]
+    pub bn_calibration_frames: usize,
+}
+
+/// Runs saved before the field existed are recalibrated like new ones.
+fn default_calibration_frames() -> usize {
+    256
 }
 
 impl TrainConfig {
@@ -126,6 +136,7 @@ impl TrainConfig {
                 seed: omnitrack_data::synth::DEFAULT_SEED,
             },
             workers: 2,
+            bn_calibration_frames: default_calibration_frames(),
         }
     }
 

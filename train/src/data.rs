@@ -2,6 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
+use omnitrack_data::clip::{ClipConfig, ClipFrame, prepare_frame};
 use omnitrack_data::dataset::split::{
     JRDB_VALIDATION, read_dataset, sequence_names, split_by_names,
 };
@@ -38,6 +39,24 @@ impl RunData {
             } => synthetic(*train, *val, *frames, *seed, run_dir),
             DataSource::Dir { path, format, val } => on_disk(path, format, val),
         }
+    }
+}
+
+impl RunData {
+    /// `n` training frames spread evenly over all training sequences (or every frame when there
+    /// are fewer), each loaded and prepared as inference prepares it: extended, resized and
+    /// normalised, without augmentation. For re-estimating the BatchNorm statistics.
+    pub fn calibration_frames<'a>(
+        &'a self,
+        n: usize,
+        config: &'a ClipConfig,
+    ) -> impl Iterator<Item = Result<ClipFrame>> + 'a {
+        let frames: Vec<_> = self.train.iter().flat_map(|s| &s.frames).collect();
+        let n = n.min(frames.len());
+        (0..n).map(move |i| {
+            let frame = frames[i * frames.len() / n];
+            Ok(prepare_frame(&frame.image.load()?, &[], config)?)
+        })
     }
 }
 

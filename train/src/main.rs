@@ -82,6 +82,11 @@ struct Cli {
     /// Minutes between validations.
     #[arg(long)]
     validate_every: Option<f64>,
+    /// Training frames over which the backbone's BatchNorm statistics are re-estimated before
+    /// each validation and the last checkpoint (0: keep the running averages of training).
+    /// With --resume it replaces the run's setting.
+    #[arg(long)]
+    bn_calibration_frames: Option<usize>,
     /// Ablation: no DynamicSSM block.
     #[arg(long)]
     no_dssm: bool,
@@ -171,6 +176,9 @@ fn config_from(cli: &Cli) -> TrainConfig {
     if let Some(m) = cli.validate_every {
         c.validate_every_minutes = m;
     }
+    if let Some(n) = cli.bn_calibration_frames {
+        c.bn_calibration_frames = n;
+    }
     c.model.use_dssm &= !cli.no_dssm;
     c.model.use_memory &= !cli.no_memory;
     c.model.use_flexitrack &= !cli.no_flexitrack;
@@ -201,6 +209,9 @@ fn resumed(cli: &Cli) -> Result<(PathBuf, TrainConfig)> {
     })?;
     if let Some(b) = budget(cli) {
         config.budget = b;
+    }
+    if let Some(n) = cli.bn_calibration_frames {
+        config.bn_calibration_frames = n;
     }
     Ok((run_dir, config))
 }

@@ -12,6 +12,7 @@ use burn::tensor::backend::AutodiffBackend;
 use omnitrack_data::clip::ClipLoader;
 use omnitrack_data::rng::mix64;
 use omnitrack_infer::Mode;
+use omnitrack_model::backbone::precise_stats::recalibrate;
 use omnitrack_model::omnitrack::OmniTrack;
 use omnitrack_model::ops::TrackerBackend;
 
@@ -22,7 +23,7 @@ use crate::log::{CsvLog, LogTable, VALIDATION_COLUMNS, ValidationMetrics};
 use crate::optim::{self, TrainOptimizer};
 use crate::plot::{Curves, plot_curves};
 use crate::schedule::{Schedule, fit_to_budget};
-use crate::step::{ClipStats, clip_loss};
+use crate::step::{ClipStats, clip_loss, image_tensor};
 use crate::validation::validate;
 use crate::{Result, TrainError};
 
@@ -267,7 +268,35 @@ where
         Ok(())
     }
 
+    /// Re-estimates the backbone's BatchNorm statistics on evenly spread training frames. A
+    /// frame that cannot be read ends it early with a notice: the statistics of the frames
+    /// before it are still a valid estimate, and none at all leaves the running averages.
+    fn recalibrate_norms(&mut self, progress: &mut dyn Progress) {
+        let clip = self.config.clip_config();
+        let (h, w) = (clip.input_height, clip.input_width);
+        let mut failure = None;
+        let frames = self
+            .data
+            .calibration_frames(self.config.bn_calibration_frames, &clip)
+            .map_while(
+                |f| match f.and_then(|f| image_tensor::<B>(&f, h, w, &self.device)) {
+                    Ok(t) => Some(t),
+                    Err(e) => {
+                        failure = Some(e);
+                        None
+                    }
+                },
+            );
+        let used = recalibrate(&mut self.model.backbone, frames);
+        if let Some(e) = failure {
+            progress.note(&format!(
+                "BatchNorm statistics re-estimated on {used} frames only: {e}"
+            ));
+        }
+    }
+
     fn validate(&mut self, progress: &mut dyn Progress) -> Result<()> {
+        self.recalibrate_norms(progress);
         if self.data.val.is_empty() {
             return Ok(());
         }

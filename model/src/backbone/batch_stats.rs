@@ -27,7 +27,31 @@ pub fn batch_norm_train<B: Backend>(bn: &BatchNorm<B>, x: Tensor<B, 4>) -> Tenso
 
     let scale = bn.gamma.val() / (var + bn.epsilon).sqrt();
     let shift = bn.beta.val() - mean * scale.clone();
-    (rows * per_row(scale, n) + per_row(shift, n)).reshape([n, c, h, w])
+    rows_affine(rows, scale, shift).reshape([n, c, h, w])
+}
+
+/// `x · scale + shift` per channel, on the same `[batch · channels, pixels]` rows.
+///
+/// # Shapes
+/// - `x`: `[batch, channels, height, width]`; `scale`, `shift`: `[channels]`
+/// - output: the same as `x`
+pub fn channel_affine<B: Backend>(
+    x: Tensor<B, 4>,
+    scale: Tensor<B, 1>,
+    shift: Tensor<B, 1>,
+) -> Tensor<B, 4> {
+    let [n, c, h, w] = x.dims();
+    rows_affine(x.reshape([n * c, h * w]), scale, shift).reshape([n, c, h, w])
+}
+
+/// `rows · scale + shift`, the per-channel vectors broadcast as `[batch · channels, 1]` columns.
+fn rows_affine<B: Backend>(
+    rows: Tensor<B, 2>,
+    scale: Tensor<B, 1>,
+    shift: Tensor<B, 1>,
+) -> Tensor<B, 2> {
+    let n = rows.dims()[0] / scale.dims()[0].max(1);
+    rows * per_row(scale, n) + per_row(shift, n)
 }
 
 /// The mean over the batch and the pixels of each channel.
@@ -53,9 +77,9 @@ fn update_running<B: Backend>(bn: &BatchNorm<B>, mean: Tensor<B, 1>, var: Tensor
             + batch.detach().mul_scalar(bn.momentum)
     };
     bn.running_mean
-        .update(blend(bn.running_mean.value_sync(), mean).detach());
+        .update(blend(bn.running_mean.value_sync(), mean));
     bn.running_var
-        .update(blend(bn.running_var.value_sync(), var).detach());
+        .update(blend(bn.running_var.value_sync(), var));
 }
 
 #[cfg(test)]

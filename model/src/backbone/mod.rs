@@ -2,6 +2,7 @@
 //! torchvision ImageNet weights.
 
 pub mod batch_stats;
+pub mod precise_stats;
 pub mod resnet;
 pub mod torchvision;
 

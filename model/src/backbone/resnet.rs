@@ -12,7 +12,7 @@ use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
 use burn::prelude::*;
 use burn::tensor::activation::relu;
 
-use super::batch_stats::batch_norm_train;
+use super::batch_stats::{batch_norm_train, channel_affine};
 
 /// Errors building a ResNet from its configuration.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
@@ -197,18 +197,34 @@ impl<B: Backend> ResNet<B> {
     /// activations. The norms are reset to the identity, so a record saved from the folded
     /// network still computes that function in the other modes.
     pub fn fold_batchnorm(mut self) -> Self {
-        fold(&mut self.conv1, &mut self.bn1);
-        for block in self
-            .layer1
-            .iter_mut()
-            .chain(&mut self.layer2)
-            .chain(&mut self.layer3)
-            .chain(&mut self.layer4)
-        {
-            block.fold_batchnorm();
-        }
+        let (conv1, bn1, blocks) = self.parts_mut();
+        fold(conv1, bn1);
+        blocks.for_each(ResidualBlock::fold_batchnorm);
         self.norm_mode = BatchNormMode::Folded;
         self
+    }
+
+    /// Every BatchNorm of the network, stem first.
+    pub fn norms_mut(&mut self) -> impl Iterator<Item = &mut BatchNorm<B>> {
+        let (_, bn1, blocks) = self.parts_mut();
+        std::iter::once(bn1).chain(blocks.flat_map(ResidualBlock::norms_mut))
+    }
+
+    /// The stem's convolution and norm, and every residual block in order.
+    fn parts_mut(
+        &mut self,
+    ) -> (
+        &mut Conv2d<B>,
+        &mut BatchNorm<B>,
+        impl Iterator<Item = &mut ResidualBlock<B>>,
+    ) {
+        let layers = [
+            &mut self.layer1,
+            &mut self.layer2,
+            &mut self.layer3,
+            &mut self.layer4,
+        ];
+        (&mut self.conv1, &mut self.bn1, layers.into_iter().flatten())
     }
 
     fn run_stage(&self, layer: &[ResidualBlock<B>], x: Tensor<B, 4>) -> Tensor<B, 4> {
@@ -269,6 +285,17 @@ impl<B: Backend> ResidualBlock<B> {
 
     fn out_channels(&self) -> usize {
         self.conv3.as_ref().unwrap_or(&self.conv2).weight.dims()[0]
+    }
+
+    fn norms_mut(&mut self) -> impl Iterator<Item = &mut BatchNorm<B>> {
+        [
+            Some(&mut self.bn1),
+            Some(&mut self.bn2),
+            self.bn3.as_mut(),
+            self.downsample.as_mut().map(|d| &mut d.bn),
+        ]
+        .into_iter()
+        .flatten()
     }
 
     fn fold_batchnorm(&mut self) {
@@ -378,9 +405,8 @@ fn norm<B: Backend>(bn: &BatchNorm<B>, x: Tensor<B, 4>, mode: BatchNormMode) -> 
         BatchNormMode::Batch => batch_norm_train(bn, x),
         BatchNormMode::Folded => x,
         BatchNormMode::FrozenStats => {
-            let c = x.dims()[1];
             let (scale, shift) = running_affine(bn, &x.device());
-            x * scale.reshape([1, c, 1, 1]) + shift.reshape([1, c, 1, 1])
+            channel_affine(x, scale, shift)
         }
     }
 }
