@@ -40,9 +40,7 @@ impl RunData {
             DataSource::Dir { path, format, val } => on_disk(path, format, val),
         }
     }
-}
 
-impl RunData {
     /// `n` training frames spread evenly over all training sequences (or every frame when there
     /// are fewer), each loaded and prepared as inference prepares it: extended, resized and
     /// normalised, without augmentation. For re-estimating the BatchNorm statistics.
