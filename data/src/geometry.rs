@@ -25,6 +25,17 @@ impl BBox {
         Self { x, y, w, h }
     }
 
+    /// A box from its centre and size.
+    pub fn centred(cx: f64, cy: f64, w: f64, h: f64) -> Self {
+        Self::new(cx - 0.5 * w, cy - 0.5 * h, w, h)
+    }
+
+    /// The box as `(cx, cy, w, h)` normalised by a `width`×`height` image: the network's form.
+    pub fn to_cxcywh(&self, width: f64, height: f64) -> [f32; 4] {
+        let (cx, cy) = self.center();
+        [cx / width, cy / height, self.w / width, self.h / height].map(|v| v as f32)
+    }
+
     /// Area `w · h`.
     pub fn area(&self) -> f64 {
         self.w * self.h
@@ -120,6 +131,13 @@ pub fn circular_center_distance(a: &BBox, b: &BBox, width: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn centred_and_normalised_forms_invert_each_other() {
+        let b = BBox::centred(30.0, 20.0, 10.0, 8.0);
+        assert_eq!(b, BBox::new(25.0, 16.0, 10.0, 8.0));
+        assert_eq!(b.to_cxcywh(60.0, 40.0), [0.5, 0.5, 10.0 / 60.0, 0.2]);
+    }
 
     #[test]
     fn iou_of_half_overlapping_boxes() {

@@ -142,7 +142,7 @@ impl KalmanBox {
     pub fn unwrapped_box(&self) -> BBox {
         let [cx, cy, w, h] = self.axes.map(|a| a.pos);
         let (w, h) = (w.max(MIN_SIZE), h.max(MIN_SIZE));
-        BBox::new(cx - 0.5 * w, cy - 0.5 * h, w, h)
+        BBox::centred(cx, cy, w, h)
     }
 
     /// The estimated box with its left edge wrapped into `[0, width)`.

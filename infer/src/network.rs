@@ -14,6 +14,7 @@ use image::RgbImage;
 use omnitrack_data::BBox;
 use omnitrack_data::clip::{AugmentConfig, ClipConfig, prepare_frame};
 use omnitrack_model::feedback::{FeedbackEntry, TrackFeedback};
+use omnitrack_model::host;
 use omnitrack_model::instances::TrackQueries;
 use omnitrack_model::omnitrack::{FrameInput, FrameOutput, OmniTrack, OmniTrackConfig};
 use omnitrack_model::ops::TrackerBackend;
@@ -88,11 +89,8 @@ impl<B: TrackerBackend> NetworkTracker<B> {
 
     fn image(&self, image: &RgbImage) -> Result<Tensor<B, 4>> {
         let prepared = prepare_frame(image, &[], &self.clip).map_err(network_error)?;
-        let [h, w] = self.model.input_size();
-        Ok(Tensor::from_data(
-            TensorData::new(prepared.image, [1, 3, h, w]),
-            &self.device,
-        ))
+        host::image_tensor(prepared.image, self.model.input_size(), &self.device)
+            .map_err(network_error)
     }
 
     fn track_queries(&mut self, live: &[LiveTracklet<'_>]) -> Result<Option<TrackQueries<B>>> {
@@ -130,10 +128,10 @@ impl<B: TrackerBackend> NetworkTracker<B> {
     fn outputs(&self, out: &FrameOutput<B>) -> Result<FrameOutputs> {
         let last = out.last();
         let [_, q, _] = last.logits.dims();
-        let scores = host(sigmoid(last.logits.clone().max_dim(2)).reshape([q]));
-        let boxes = host(last.boxes.clone().reshape([q, 4]));
+        let scores = host::values(sigmoid(last.logits.clone().max_dim(2)).reshape([q]));
+        let boxes = host::values(last.boxes.clone().reshape([q, 4]));
         let d = self.embedding_dim();
-        let hidden = host(out.hidden.clone().reshape([q, d]));
+        let hidden = host::values(out.hidden.clone().reshape([q, d]));
         let ext = self.extended_width();
         let output = |i: usize| {
             let b = &boxes[4 * i..4 * i + 4];
@@ -201,13 +199,8 @@ fn embedding_or_zero(e: &[f32], d: usize) -> Vec<f32> {
 
 /// A source-pixel box (x in `[0, W)`) as a normalised cxcywh box of the extended input.
 fn normalised(b: BBox, ext: f64, width: f64, height: f64) -> [f32; 4] {
-    let cx = (b.x + b.w / 2.0).rem_euclid(width);
-    [
-        (cx / ext) as f32,
-        ((b.y + b.h / 2.0) / height) as f32,
-        (b.w / ext) as f32,
-        (b.h / height) as f32,
-    ]
+    let (cx, cy) = b.center();
+    BBox::centred(cx.rem_euclid(width), cy, b.w, b.h).to_cxcywh(ext, height)
 }
 
 /// A normalised cxcywh box of the extended input in source pixels, its centre wrapped into
@@ -216,12 +209,7 @@ fn normalised(b: BBox, ext: f64, width: f64, height: f64) -> [f32; 4] {
 fn pixels(b: [f32; 4], ext: f64, width: f64, height: f64) -> BBox {
     let [cx, cy, w, h] = b.map(f64::from);
     let (w, h) = ((w * ext).min(width), (h * height).min(height));
-    let cx = (cx * ext).rem_euclid(width);
-    BBox::new(cx - w / 2.0, cy * height - h / 2.0, w, h)
-}
-
-fn host<B: Backend, const D: usize>(t: Tensor<B, D>) -> Vec<f32> {
-    t.into_data().convert::<f32>().to_vec().unwrap_or_default()
+    BBox::centred((cx * ext).rem_euclid(width), cy * height, w, h)
 }
 
 fn network_error(e: impl std::fmt::Display) -> InferError {

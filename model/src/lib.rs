@@ -9,6 +9,7 @@ pub mod boxes;
 pub mod dssm;
 pub mod error;
 pub mod feedback;
+pub mod host;
 pub mod instances;
 pub mod memory;
 pub mod mlp;

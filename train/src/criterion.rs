@@ -6,6 +6,7 @@
 
 use burn::prelude::*;
 use burn::tensor::activation::sigmoid;
+use omnitrack_model::host;
 use omnitrack_model::instances::QueryLayout;
 use omnitrack_model::omnitrack::FrameOutput;
 use serde::{Deserialize, Serialize};
@@ -234,8 +235,8 @@ impl CriterionConfig {
         if targets.is_empty() || logits.dims()[0] == 0 {
             return Ok(vec![]);
         }
-        let logits = host(logits);
-        let boxes: Vec<[f32; 4]> = host(boxes)
+        let logits = host::values(logits);
+        let boxes: Vec<[f32; 4]> = host::values(boxes)
             .chunks_exact(4)
             .map(|c| [c[0], c[1], c[2], c[3]])
             .collect();
@@ -282,14 +283,6 @@ fn carried(
             })
         })
         .collect()
-}
-
-fn host<B: Backend, const D: usize>(t: Tensor<B, D>) -> Vec<f32> {
-    t.detach()
-        .into_data()
-        .convert::<f32>()
-        .to_vec()
-        .unwrap_or_default()
 }
 
 fn values<B: Backend>(terms: &Option<LossTerms<B>>) -> LossValues {

@@ -150,7 +150,8 @@ fn run(cli: Cli) -> Result<()> {
 fn config_from(cli: &Cli) -> TrainConfig {
     let mut c = TrainConfig::for_preset(cli.preset);
     c.seed = cli.seed;
-    c.budget = budget(cli).unwrap_or(Budget::Minutes(30.0));
+    c.budget = Budget::Minutes(30.0);
+    apply_run_flags(cli, &mut c);
     c.data = match &cli.data {
         Some(data) => DataSource::Dir {
             path: data.clone(),
@@ -176,14 +177,22 @@ fn config_from(cli: &Cli) -> TrainConfig {
     if let Some(m) = cli.validate_every {
         c.validate_every_minutes = m;
     }
-    if let Some(n) = cli.bn_calibration_frames {
-        c.bn_calibration_frames = n;
-    }
     c.model.use_dssm &= !cli.no_dssm;
     c.model.use_memory &= !cli.no_memory;
     c.model.use_flexitrack &= !cli.no_flexitrack;
     c.model.use_denoising &= !cli.no_denoising;
     c
+}
+
+/// The flags that apply to a new and a resumed run alike: the budget and the BatchNorm
+/// calibration.
+fn apply_run_flags(cli: &Cli, config: &mut TrainConfig) {
+    if let Some(b) = budget(cli) {
+        config.budget = b;
+    }
+    if let Some(n) = cli.bn_calibration_frames {
+        config.bn_calibration_frames = n;
+    }
 }
 
 fn budget(cli: &Cli) -> Option<Budget> {
@@ -207,12 +216,7 @@ fn resumed(cli: &Cli) -> Result<(PathBuf, TrainConfig)> {
             state_path.display()
         )
     })?;
-    if let Some(b) = budget(cli) {
-        config.budget = b;
-    }
-    if let Some(n) = cli.bn_calibration_frames {
-        config.bn_calibration_frames = n;
-    }
+    apply_run_flags(cli, &mut config);
     Ok((run_dir, config))
 }
 

@@ -10,6 +10,7 @@ use burn::prelude::*;
 use burn::tensor::backend::AutodiffBackend;
 use omnitrack_data::clip::{Clip, ClipFrame};
 use omnitrack_model::feedback::{FeedbackEntry, TrackFeedback};
+use omnitrack_model::host;
 use omnitrack_model::omnitrack::{FrameInput, OmniTrack};
 use omnitrack_model::ops::TrackerBackend;
 
@@ -136,11 +137,7 @@ fn next_carry<B: AutodiffBackend>(
         boxes: boxes.select(0, index).detach(),
         // A diverged network gives NaN scores; its loss is NaN too and the step is skipped, so
         // the memory only needs a valid number here.
-        confidences: scores
-            .into_data()
-            .convert::<f32>()
-            .to_vec()
-            .unwrap_or_default()
+        confidences: host::values(scores)
             .into_iter()
             .map(|c: f32| if c.is_finite() { c } else { 0.0 })
             .collect(),
@@ -154,17 +151,8 @@ pub fn image_tensor<B: Backend>(
     width: usize,
     device: &B::Device,
 ) -> Result<Tensor<B, 4>> {
-    if frame.image.len() != 3 * height * width {
-        return Err(TrainError::InvalidInput(format!(
-            "frame {} has {} values, expected 3×{height}×{width}",
-            frame.number,
-            frame.image.len()
-        )));
-    }
-    Ok(Tensor::from_data(
-        TensorData::new(frame.image.clone(), [1, 3, height, width]),
-        device,
-    ))
+    host::image_tensor(frame.image.clone(), [height, width], device)
+        .map_err(|e| TrainError::InvalidInput(format!("frame {}: {e}", frame.number)))
 }
 
 fn boxes_tensor<B: Backend>(targets: &FrameTargets, device: &B::Device) -> Tensor<B, 2> {

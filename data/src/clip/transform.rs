@@ -311,15 +311,10 @@ impl Plan {
                 if right - left < config.min_piece_width {
                     continue;
                 }
-                let cxcywh = [
-                    (0.5 * (left + right) / we) as f32,
-                    (0.5 * (top + bottom) / h) as f32,
-                    ((right - left) / we) as f32,
-                    ((bottom - top) / h) as f32,
-                ];
+                let piece = BBox::new(left, top, right - left, bottom - top);
                 out.push(Target {
                     id: a.id,
-                    cxcywh,
+                    cxcywh: piece.to_cxcywh(we, h),
                     visibility: a.visibility,
                     is_clone: shift != 0.0,
                 });
