@@ -176,6 +176,7 @@ impl TrackletManager {
 
     /// Forgets every tracklet and restarts identities and frame count: call between sequences.
     pub fn reset(&mut self) {
+        self.controller.reset();
         self.tracklets.clear();
         self.next_id = 1;
         self.frame = 0;
@@ -666,8 +667,14 @@ mod tests {
             (r.branch, r.scene.map(|s| s.mean_track_confidence)),
             (Branch::Ensemble, Some(None))
         );
-        let r = step(&mut m, vec![obj(101.0, 0.9), obj(501.0, 0.9)], vec![]);
-        assert_eq!(r.branch, Branch::E2e);
+        // E2E once the scene has stayed stable for `stable_frames` frames.
+        let streak = m.config().controller.stable_frames;
+        let branches: Vec<Branch> = (0..streak)
+            .map(|_| step(&mut m, vec![obj(101.0, 0.9), obj(501.0, 0.9)], vec![]).branch)
+            .collect();
+        let mut expected = vec![Branch::Ensemble; streak - 1];
+        expected.push(Branch::E2e);
+        assert_eq!(branches, expected);
         let r = step(
             &mut m,
             vec![obj(102.0, 0.2), obj(502.0, 0.25)],
