@@ -37,7 +37,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::association::wrap_iou;
 use crate::decoder::FrameOutputs;
-use crate::error::{InferError, Result, check_range};
+use crate::error::{InferError, Result, check_at_least_one, check_range};
 use crate::tracklet::{TrackState, Tracklet};
 
 /// The tracking mode chosen by the user.
@@ -153,13 +153,7 @@ impl ControllerConfig {
         check_range("controller.crowding_iou", self.crowding_iou, 0.0, 1.0)?;
         check_range("controller.max_crowding", self.max_crowding, 0.0, 1.0)?;
         check_range("controller.max_new_rate", self.max_new_rate, 0.0, f64::MAX)?;
-        if self.stable_frames == 0 {
-            return Err(InferError::InvalidConfig {
-                field: "controller.stable_frames",
-                value: 0.0,
-                reason: "must be at least 1",
-            });
-        }
+        check_at_least_one("controller.stable_frames", self.stable_frames)?;
         if self.degraded_confidence > self.stable_confidence {
             return Err(InferError::InvalidConfig {
                 field: "controller.degraded_confidence",

@@ -157,6 +157,19 @@ pub(crate) fn check_positive(field: &'static str, value: f64) -> Result<()> {
     }
 }
 
+/// Checks that a count is at least 1.
+pub(crate) fn check_at_least_one(field: &'static str, value: usize) -> Result<()> {
+    if value >= 1 {
+        Ok(())
+    } else {
+        Err(InferError::InvalidConfig {
+            field,
+            value: value as f64,
+            reason: "must be at least 1",
+        })
+    }
+}
+
 fn range_reason(lo: f64, hi: f64) -> &'static str {
     if lo == 0.0 && hi == 1.0 {
         "must lie in [0, 1]"

@@ -20,7 +20,7 @@ use omnitrack_data::BBox;
 use serde::{Deserialize, Serialize};
 
 use crate::decoder::DecoderOutput;
-use crate::error::{InferError, Result};
+use crate::error::{Result, check_at_least_one};
 use crate::kalman::{KalmanBox, KalmanConfig, unwrap_near};
 
 /// Where a tracklet is in its life.
@@ -61,21 +61,8 @@ impl Default for LifecycleConfig {
 impl LifecycleConfig {
     /// Checks that a tracklet can be confirmed and keeps at least one observation.
     pub fn validate(&self) -> Result<()> {
-        if self.confirm_hits == 0 {
-            return Err(invalid("lifecycle.confirm_hits", 0.0));
-        }
-        if self.history_len == 0 {
-            return Err(invalid("lifecycle.history_len", 0.0));
-        }
-        Ok(())
-    }
-}
-
-fn invalid(field: &'static str, value: f64) -> InferError {
-    InferError::InvalidConfig {
-        field,
-        value,
-        reason: "must be at least 1",
+        check_at_least_one("lifecycle.confirm_hits", self.confirm_hits as usize)?;
+        check_at_least_one("lifecycle.history_len", self.history_len)
     }
 }
 

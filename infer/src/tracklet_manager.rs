@@ -21,7 +21,7 @@ use crate::decision::BranchDecision;
 use crate::decoder::FrameOutputs;
 use crate::e2e::{self, E2eConfig};
 use crate::ensemble::{self, EnsembleConfig};
-use crate::error::{InferError, Result, check_positive, check_range};
+use crate::error::{InferError, Result, check_at_least_one, check_positive, check_range};
 use crate::kalman::KalmanConfig;
 use crate::tbd::{self, TbdConfig};
 use crate::tracklet::{LifecycleConfig, TrackState, Tracklet};
@@ -86,13 +86,7 @@ impl ManagerConfig {
     /// Checks every part.
     pub fn validate(&self) -> Result<()> {
         check_range("duplicate_iou", self.duplicate_iou, 0.0, 1.0)?;
-        if self.max_tracklets == 0 {
-            return Err(InferError::InvalidConfig {
-                field: "max_tracklets",
-                value: 0.0,
-                reason: "must be at least 1",
-            });
-        }
+        check_at_least_one("max_tracklets", self.max_tracklets)?;
         self.kalman.validate()?;
         self.lifecycle.validate()?;
         self.e2e.validate()?;
