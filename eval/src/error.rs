@@ -14,4 +14,7 @@ pub enum EvalError {
     /// The assignment solver rejected a matrix (it holds a NaN or an infinity).
     #[error("assignment failed: {0}")]
     Assignment(String),
+    /// Two evaluations cannot be compared sequence by sequence.
+    #[error("cannot compare: {0}")]
+    Compare(String),
 }

@@ -4,7 +4,8 @@
 //! toolkit computes it.
 //!
 //! Typical use: [`evaluate_dirs`] on a ground-truth root and a result folder, then
-//! [`Evaluation::table`] or [`Evaluation::to_json`]. Lower level: build a [`SeqData`] from
+//! [`Evaluation::table`] or [`Evaluation::to_json`]; [`PairedComparison`] compares two
+//! trackers sequence by sequence. Lower level: build a [`SeqData`] from
 //! boxes and call [`SequenceResult::evaluate`].
 
 pub mod assign;
@@ -15,6 +16,7 @@ pub mod hota;
 pub mod identity;
 pub mod loader;
 pub mod ospa;
+pub mod paired;
 pub mod pairs;
 pub mod report;
 pub mod sequence_data;
@@ -22,5 +24,6 @@ pub mod sequence_data;
 pub use combine::SequenceResult;
 pub use error::{EvalError, Result};
 pub use loader::{Format, Options, evaluate_dirs};
+pub use paired::PairedComparison;
 pub use report::{COMBINED, Evaluation, Summary};
 pub use sequence_data::{GtBox, Preproc, SeqData, SeqInput, Source, TrkBox};

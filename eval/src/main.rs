@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, bail};
 use clap::{Parser, ValueEnum};
-use omnitrack_eval::{Format, Options, Preproc, evaluate_dirs};
+use omnitrack_eval::{Format, Options, PairedComparison, Preproc, evaluate_dirs};
 
 /// Scores multi-object tracking results: HOTA, DetA, AssA, LocA, MOTA, MOTP, IDF1, … exactly as
 /// TrackEval computes them, and OSPA(2) as the JRDB toolkit does.
@@ -28,6 +28,11 @@ struct Args {
     /// Also write the metrics as JSON: {"SEQ": {...}, ..., "COMBINED": {...}}.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
+    /// A second folder of result files (another tracker or mode) to compare with --pred: after
+    /// the table, per-sequence differences of HOTA, DetA, AssA, IDF1, MOTA and OSPA, their mean
+    /// ± standard error, and the sequences that got better or worse.
+    #[arg(long, value_name = "DIR")]
+    baseline: Option<PathBuf>,
     /// Evaluate only these sequences (comma-separated names).
     #[arg(long, value_delimiter = ',', value_name = "NAMES")]
     seqs: Vec<String>,
@@ -95,8 +100,19 @@ fn run(args: Args) -> anyhow::Result<()> {
         std::fs::write(path, evaluation.to_json())
             .with_context(|| format!("{}: cannot write", path.display()))?;
     }
+    let comparison = match &args.baseline {
+        Some(dir) => {
+            let baseline = evaluate_dirs(&args.gt, dir, &opts)
+                .with_context(|| format!("--baseline {}", dir.display()))?;
+            Some(PairedComparison::new(&evaluation, &baseline)?)
+        }
+        None => None,
+    };
     if !args.quiet {
         print!("{}", evaluation.table());
+        if let Some(c) = comparison {
+            print!("{}", c.table());
+        }
     }
     Ok(())
 }

@@ -141,6 +141,49 @@ fn seqs_option_and_a_missing_result_file() {
     );
 }
 
+/// The `better` and `worse` counts of one metric's row in the paired block.
+fn paired_counts(stdout: &str, metric: &str) -> (usize, usize) {
+    let block = stdout
+        .split("Paired per sequence")
+        .nth(1)
+        .expect("no paired block");
+    let row = block
+        .lines()
+        .find(|l| l.starts_with(metric))
+        .expect("no row");
+    let cells: Vec<usize> = row
+        .split_whitespace()
+        .rev()
+        .take(2)
+        .map(|c| c.parse().unwrap())
+        .collect();
+    (cells[1], cells[0])
+}
+
+#[test]
+fn baseline_compares_per_sequence() {
+    let (dir, gt, pred) = scratch();
+    let same = run(&gt, &pred, &["--baseline", pred.to_str().unwrap()]);
+    assert!(same.status.success());
+    let text = String::from_utf8_lossy(&same.stdout);
+    assert!(text.contains("over 2 sequences"), "{text}");
+    for m in ["HOTA", "DetA", "AssA", "IDF1", "MOTA", "OSPA"] {
+        assert_eq!(paired_counts(&text, m), (0, 0), "{m}");
+    }
+    // A baseline without the Stadtmitte results scores 0 there: --pred is better on it, in
+    // every metric including the lower-is-better OSPA.
+    let base = dir.path().join("base");
+    std::fs::create_dir_all(&base).unwrap();
+    std::fs::copy(pred.join("TUD-Campus.txt"), base.join("TUD-Campus.txt")).unwrap();
+    let out = run(&gt, &pred, &["--baseline", base.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    for m in ["HOTA", "DetA", "AssA", "IDF1", "OSPA"] {
+        assert_eq!(paired_counts(&text, m), (1, 0), "{m}");
+    }
+    let bad = run(&gt, &pred, &["--baseline", "/nonexistent/results"]);
+    assert_one_line_error(&bad, &["--baseline", "/nonexistent/results"]);
+}
+
 /// Replaces line `n` (1-based) of `path` with `line`.
 fn set_line(path: &Path, n: usize, line: &str) {
     let text = std::fs::read_to_string(path).unwrap();
