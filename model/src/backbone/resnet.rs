@@ -593,9 +593,11 @@ mod tests {
             (reference.s4, folded.s4),
             (reference.s5, folded.s5),
         ] {
+            // Relative as well as absolute: the inputs are random, and at activations of ~150
+            // the reordered f32 sums of the folded convolution differ by ~1e-4 (8e-7 relative).
             a.inner()
                 .into_data()
-                .assert_approx_eq::<f32>(&b.into_data(), Tolerance::absolute(1e-4));
+                .assert_approx_eq::<f32>(&b.into_data(), Tolerance::rel_abs(1e-5, 1e-4));
         }
     }
 
