@@ -8,7 +8,7 @@
 //! the noise of the sequences that happened to be drawn.
 
 use crate::error::{EvalError, Result};
-use crate::report::{Evaluation, Summary};
+use crate::report::{Evaluation, Summary, columns};
 
 /// Differences smaller than this (in fractions) are float rounding: the sequence is unchanged.
 const UNCHANGED: f64 = 1e-12;
@@ -22,15 +22,18 @@ pub struct Metric {
     pub value: fn(&Summary) -> f64,
     /// Whether a larger value is better (OSPA is a distance: lower is better).
     pub higher_is_better: bool,
+    /// Whether it is a fraction, shown as a percentage (OSPA is a distance, shown as it is).
+    pub percent: bool,
 }
 
 impl Metric {
-    /// A metric for which a larger value is better.
+    /// A fraction for which a larger value is better.
     const fn higher(name: &'static str, value: fn(&Summary) -> f64) -> Self {
         Self {
             name,
             value,
             higher_is_better: true,
+            percent: true,
         }
     }
 }
@@ -46,6 +49,7 @@ pub const METRICS: [Metric; 6] = [
         name: "OSPA",
         value: |s| s.ospa,
         higher_is_better: false,
+        percent: false,
     },
 ];
 
@@ -165,42 +169,15 @@ impl PairedComparison {
             "better",
             "worse",
         ];
-        let body: Vec<[String; 8]> = self.rows.iter().map(|r| self.cells(r)).collect();
-        let widths: Vec<usize> = (0..heads.len())
-            .map(|c| {
-                body.iter()
-                    .map(|r| r[c].len())
-                    .max()
-                    .unwrap_or(0)
-                    .max(heads[c].len())
-            })
+        let rows: Vec<Vec<String>> = std::iter::once(heads.map(String::from).to_vec())
+            .chain(self.rows.iter().map(|r| self.cells(r).to_vec()))
             .collect();
-        let rows = std::iter::once(heads.map(String::from)).chain(body);
-        for row in rows {
-            let line: Vec<String> = row
-                .iter()
-                .zip(&widths)
-                .enumerate()
-                .map(|(c, (v, w))| {
-                    if c == 0 {
-                        format!("{v:<w$}")
-                    } else {
-                        format!("{v:>w$}")
-                    }
-                })
-                .collect();
-            out.push_str(line.join("  ").trim_end());
-            out.push('\n');
-        }
+        out.push_str(&columns(&rows, 0));
         out
     }
 
     fn cells(&self, (m, s): &(Metric, PairedStat)) -> [String; 8] {
-        let (scale, digits) = if m.name == "OSPA" {
-            (1.0, 4)
-        } else {
-            (100.0, 3)
-        };
+        let (scale, digits) = if m.percent { (100.0, 3) } else { (1.0, 4) };
         let f = |v: f64| format!("{:.digits$}", scale * v);
         let diff = match s.std_error {
             Some(se) => format!(

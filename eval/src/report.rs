@@ -140,6 +140,7 @@ impl Evaluation {
     /// The text table: HOTA, CLEAR and Identity/OSPA blocks, fractions shown as percentages.
     pub fn table(&self) -> String {
         let rows = self.rows();
+        // One name width for all blocks, so that their columns start at the same place.
         let width = rows
             .iter()
             .map(|(n, _)| n.len())
@@ -148,31 +149,46 @@ impl Evaluation {
             .unwrap_or(0);
         let mut out = String::new();
         for block in &BLOCKS {
-            let body: Vec<Vec<String>> = rows.iter().map(|(_, s)| (block.cells)(s)).collect();
-            let col_w: Vec<usize> = (0..block.heads.len())
-                .map(|c| {
-                    body.iter()
-                        .map(|r| r[c].len())
-                        .chain([block.heads[c].len()])
-                        .max()
-                        .unwrap_or(0)
-                })
-                .collect();
-            let line = |name: &str, cells: &mut dyn Iterator<Item = &str>| {
-                let mut l = format!("{name:<width$}");
-                for (c, w) in cells.zip(&col_w) {
-                    l.push_str(&format!("  {c:>w$}"));
-                }
-                l + "\n"
-            };
-            out.push_str(&line(block.title, &mut block.heads.iter().copied()));
-            for ((name, _), cells) in rows.iter().zip(&body) {
-                out.push_str(&line(name, &mut cells.iter().map(String::as_str)));
-            }
+            let head = std::iter::once(block.title).chain(block.heads.iter().copied());
+            let lines = std::iter::once(head.map(String::from).collect())
+                .chain(rows.iter().map(|(name, s)| {
+                    let mut line = vec![name.to_string()];
+                    line.extend((block.cells)(s));
+                    line
+                }))
+                .collect::<Vec<_>>();
+            out.push_str(&columns(&lines, width));
             out.push('\n');
         }
         out
     }
+}
+
+/// Lays out rows of cells as text columns two spaces apart: the first column left-aligned and
+/// at least `min_first` characters wide, the others right-aligned to their widest cell.
+pub(crate) fn columns(rows: &[Vec<String>], min_first: usize) -> String {
+    let n = rows.iter().map(Vec::len).max().unwrap_or(0);
+    let widths: Vec<usize> = (0..n)
+        .map(|c| {
+            rows.iter()
+                .filter_map(|r| r.get(c).map(String::len))
+                .max()
+                .unwrap_or(0)
+        })
+        .collect();
+    let mut out = String::new();
+    for row in rows {
+        for (c, (cell, w)) in row.iter().zip(&widths).enumerate() {
+            if c == 0 {
+                let w = (*w).max(min_first);
+                out.push_str(&format!("{cell:<w$}"));
+            } else {
+                out.push_str(&format!("  {cell:>w$}"));
+            }
+        }
+        out.push('\n');
+    }
+    out
 }
 
 /// One block of the text table: a title, column heads and the cells of a row.
@@ -268,6 +284,13 @@ mod tests {
         ] {
             assert!(obj["COMBINED"][k].is_u64(), "{k}");
         }
+    }
+
+    #[test]
+    fn columns_align_the_first_left_and_the_rest_right() {
+        let rows = [["a", "1", "xyz"], ["bcd", "22", "q"]].map(|r| r.map(String::from).to_vec());
+        assert_eq!(columns(&rows, 0), "a     1  xyz\nbcd  22    q\n");
+        assert_eq!(columns(&rows, 5), "a       1  xyz\nbcd    22    q\n");
     }
 
     #[test]
