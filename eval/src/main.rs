@@ -47,7 +47,7 @@ struct Args {
     /// Worker threads (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
-    /// Do not print the table.
+    /// Do not print the metrics table (a --baseline comparison is still printed).
     #[arg(long)]
     quiet: bool,
 }
@@ -110,9 +110,9 @@ fn run(args: Args) -> anyhow::Result<()> {
     };
     if !args.quiet {
         print!("{}", evaluation.table());
-        if let Some(c) = comparison {
-            print!("{}", c.table());
-        }
+    }
+    if let Some(c) = comparison {
+        print!("{}", c.table());
     }
     Ok(())
 }

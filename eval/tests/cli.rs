@@ -180,6 +180,15 @@ fn baseline_compares_per_sequence() {
     for m in ["HOTA", "DetA", "AssA", "IDF1", "OSPA"] {
         assert_eq!(paired_counts(&text, m), (1, 0), "{m}");
     }
+    // --quiet drops the metrics table, not the comparison that --baseline asks for.
+    let quiet = run(
+        &gt,
+        &pred,
+        &["--quiet", "--baseline", base.to_str().unwrap()],
+    );
+    let text = String::from_utf8_lossy(&quiet.stdout);
+    assert!(text.starts_with("Paired per sequence"), "{text}");
+    assert_eq!(paired_counts(&text, "HOTA"), (1, 0));
     let bad = run(&gt, &pred, &["--baseline", "/nonexistent/results"]);
     assert_one_line_error(&bad, &["--baseline", "/nonexistent/results"]);
 }
