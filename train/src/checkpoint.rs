@@ -30,7 +30,8 @@ const BEST_TMP_DIR: &str = "best.tmp";
 const BEST_PREV_DIR: &str = "best.prev";
 const MODEL_FILE: &str = "model.mpk";
 const OPTIMIZER_FILE: &str = "optimizer.mpk";
-const STATE_FILE: &str = "state.json";
+/// The run state and configuration of a checkpoint folder.
+pub const STATE_FILE: &str = "state.json";
 
 type Bytes = NamedMpkBytesRecorder<FullPrecisionSettings>;
 
@@ -176,6 +177,17 @@ where
         state,
         dir,
     })
+}
+
+/// Reads the network of a checkpoint folder (`state.json` with `model.mpk` beside it) and its
+/// state, for a run that starts from it; the optimizer state, if any, is not read.
+pub fn load_network<B, M>(dir: &Path, device: &B::Device) -> Result<(M::Record, TrainState)>
+where
+    B: AutodiffBackend,
+    M: Module<B>,
+{
+    let state = read_state(&dir.join(STATE_FILE))?;
+    Ok((read_record::<B, _>(&dir.join(MODEL_FILE), device)?, state))
 }
 
 /// Reads and parses a `state.json`.

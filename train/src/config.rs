@@ -90,6 +90,10 @@ pub struct TrainConfig {
     /// (`omnitrack_model::backbone::precise_stats`); 0 keeps the running averages.
     #[serde(default = "default_calibration_frames")]
     pub bn_calibration_frames: usize,
+    /// Checkpoint folder whose network the run started from (fine-tuning); `None`: a fresh
+    /// initialisation from `seed`.
+    #[serde(default)]
+    pub init: Option<PathBuf>,
 }
 
 /// Runs saved before the field existed are recalibrated like new ones.
@@ -137,6 +141,7 @@ impl TrainConfig {
             },
             workers: 2,
             bn_calibration_frames: default_calibration_frames(),
+            init: None,
         }
     }
 

@@ -7,6 +7,8 @@ use std::time::{SystemTime, UNIX_EPOCH};
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
+use omnitrack_infer::resolve_checkpoint;
+use omnitrack_infer::run_dir::{RUNS_DIR, SHIPPED_CHECKPOINT};
 use omnitrack_model::preset::Preset;
 use omnitrack_train::checkpoint::{BEST_DIR, CHECKPOINT_DIR, read_state};
 use omnitrack_train::config::{Budget, DataSource, TrainConfig};
@@ -67,6 +69,12 @@ struct Cli {
     /// Continue the run in --out (or the latest run under runs/) from its checkpoint.
     #[arg(long)]
     resume: bool,
+    /// Start from the network of a checkpoint instead of a random initialisation, e.g. to
+    /// fine-tune checkpoints/small-synth on JRDB: a run folder (its best/, else its
+    /// checkpoint/) or a checkpoint folder. The optimizer, schedule and logs start afresh; the
+    /// network must be the one --preset and the ablation flags describe.
+    #[arg(long, value_name = "DIR", conflicts_with = "resume")]
+    init: Option<PathBuf>,
     /// Seed of initialisation, noise and clip sampling.
     #[arg(long, default_value_t = 2025)]
     seed: u64,
@@ -112,11 +120,21 @@ fn main() {
 }
 
 fn run(cli: Cli) -> Result<()> {
-    let (run_dir, config) = if cli.resume {
+    let (run_dir, mut config) = if cli.resume {
         resumed(&cli)?
     } else {
         (new_run_dir(&cli), config_from(&cli))
     };
+    if let Some(dir) = &cli.init {
+        let found = resolve_checkpoint(
+            Some(dir),
+            Path::new(RUNS_DIR),
+            Path::new(SHIPPED_CHECKPOINT),
+        )
+        .with_context(|| "--init")?;
+        println!("starting from the network in {}", found.path.display());
+        config.init = Some(found.path);
+    }
     let device = Default::default();
     println!("run folder: {}", run_dir.display());
     let trainer = Trainer::<Backend>::new(config, &run_dir, cli.resume, device)?;

@@ -13,7 +13,7 @@ use omnitrack_data::clip::ClipLoader;
 use omnitrack_data::rng::mix64;
 use omnitrack_infer::Mode;
 use omnitrack_model::backbone::precise_stats::recalibrate;
-use omnitrack_model::omnitrack::OmniTrack;
+use omnitrack_model::omnitrack::{OmniTrack, OmniTrackConfig};
 use omnitrack_model::ops::TrackerBackend;
 
 use crate::checkpoint::{self, BestValidation, NonFiniteCounters, TrainState};
@@ -103,7 +103,6 @@ where
         resume: bool,
         device: B::Device,
     ) -> Result<Self> {
-        std::fs::create_dir_all(run_dir).map_err(|e| TrainError::io(run_dir, e))?;
         B::seed(&device, config.seed);
         let mut model = config.model.init::<B>(&device)?;
         let mut optim = config.optim.init::<B>();
@@ -113,7 +112,11 @@ where
             model = model.load_record(loaded.model);
             optim = optim.load_record(loaded.optimizer);
             state = loaded.state;
+        } else if let Some(init) = &config.init {
+            model = model.load_record(init_network::<B>(&config, init, &device)?);
         }
+        // After the checks above, so that a refused start leaves no empty run folder.
+        std::fs::create_dir_all(run_dir).map_err(|e| TrainError::io(run_dir, e))?;
         let data = RunData::prepare(&config.data, run_dir)?;
         if data.train.is_empty() {
             return Err(TrainError::InvalidInput("no training sequence".into()));
@@ -377,6 +380,35 @@ fn fresh_state(config: &TrainConfig) -> Result<TrainState> {
             .map_err(|e| TrainError::InvalidInput(e.to_string()))?,
         best: None,
     })
+}
+
+/// The network of the checkpoint folder `init`, which must have the run's architecture.
+fn init_network<B: AutodiffBackend + TrackerBackend>(
+    config: &TrainConfig,
+    init: &Path,
+    device: &B::Device,
+) -> Result<<OmniTrack<B> as Module<B>>::Record> {
+    let (record, source) = checkpoint::load_network::<B, OmniTrack<B>>(init, device)?;
+    let theirs = source.config.get("model").cloned().unwrap_or_default();
+    let theirs: OmniTrackConfig = serde_json::from_value(theirs).map_err(|e| {
+        TrainError::InvalidInput(format!(
+            "{}: the network configuration in its {} cannot be read: {e}",
+            init.display(),
+            checkpoint::STATE_FILE
+        ))
+    })?;
+    // Compared as JSON: fields added since the checkpoint was written take their defaults.
+    if serde_json::to_value(&theirs).ok() != serde_json::to_value(&config.model).ok() {
+        let preset = source.config.get("preset").and_then(|p| p.as_str());
+        return Err(TrainError::InvalidInput(format!(
+            "{}: its network ({} preset) differs from this run's ({} preset); pass the \
+             --preset and ablation flags it was trained with",
+            init.display(),
+            preset.unwrap_or("unknown"),
+            config.preset,
+        )));
+    }
+    Ok(record)
 }
 
 fn sampler_position(state: &TrainState) -> u64 {
