@@ -72,8 +72,13 @@ fn per_row<B: Backend>(v: Tensor<B, 1>, n: usize) -> Tensor<B, 2> {
 /// Burn's running-average update: `running ← (1 − momentum) · running + momentum · batch`.
 fn update_running<B: Backend>(bn: &BatchNorm<B>, mean: Tensor<B, 1>, var: Tensor<B, 1>) {
     let device = mean.device();
+    // Both detached: a running state read back from a record is a tracked tensor, and blending
+    // it undetached would chain every step's update into one graph that is never freed.
     let blend = |running: Tensor<B, 1>, batch: Tensor<B, 1>| {
-        running.to_device(&device).mul_scalar(1.0 - bn.momentum)
+        running
+            .detach()
+            .to_device(&device)
+            .mul_scalar(1.0 - bn.momentum)
             + batch.detach().mul_scalar(bn.momentum)
     };
     bn.running_mean
@@ -140,6 +145,30 @@ mod tests {
     #[test]
     fn matches_burns_batchnorm_over_a_batch() {
         matches_burn(3);
+    }
+
+    #[test]
+    fn running_statistics_read_back_from_a_record_stay_untracked() {
+        use burn::module::Module;
+        use burn::nn::BatchNormRecord;
+        use burn::record::{BinBytesRecorder, FullPrecisionSettings, Recorder};
+        let device = Default::default();
+        let (bn, _) = norms(3, &device);
+        let recorder = BinBytesRecorder::<FullPrecisionSettings>::default();
+        let bytes = recorder.record(bn.clone().into_record(), ()).unwrap();
+        let record: BatchNormRecord<B> = recorder.load(bytes, &device).unwrap();
+        // Burn reads every float tensor of a record back as a leaf that requires a gradient.
+        let read_back = record.running_mean.val();
+        assert!(read_back.is_require_grad());
+        let loaded = bn.load_record(record);
+        for _ in 0..2 {
+            let x = Tensor::<B, 4>::random([2, 3, 4, 4], Distribution::Default, &device);
+            drop(batch_norm_train(&loaded, x));
+        }
+        // Tracked, the running mean would link every training step into one graph kept alive by
+        // the module: the autodiff bookkeeping, and so each step, would grow without end.
+        let grads = loaded.running_mean.value_sync().sum().backward();
+        assert!(read_back.grad(&grads).is_none());
     }
 
     #[test]
