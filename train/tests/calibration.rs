@@ -1,63 +1,24 @@
 //! A run's last checkpoint holds BatchNorm statistics re-estimated on training frames
 //! (`bn_calibration_frames`), not the running averages of its last steps.
 
+mod common;
+
 use std::path::Path;
 
-use burn::backend::{Autodiff, NdArray};
-use burn::prelude::*;
+use common::{B, tiny_config, trained};
 use omnitrack_model::backbone::ResNet;
 use omnitrack_model::backbone::precise_stats::recalibrate;
 use omnitrack_model::omnitrack::OmniTrack;
-use omnitrack_model::preset::Preset;
-use omnitrack_train::checkpoint;
-use omnitrack_train::config::{Budget, DataSource, TrainConfig};
+use omnitrack_train::config::TrainConfig;
 use omnitrack_train::data::RunData;
-use omnitrack_train::log::ValidationMetrics;
-use omnitrack_train::optim::TrainOptimizer;
-use omnitrack_train::step::{ClipStats, image_tensor};
-use omnitrack_train::trainer::{Progress, Trainer};
-
-type B = Autodiff<NdArray<f32>>;
+use omnitrack_train::step::image_tensor;
 
 const FRAMES: usize = 6;
 
-struct Silent;
-
-impl Progress for Silent {
-    fn step(&mut self, _: u64, _: u64, _: &ClipStats) {}
-    fn validated(&mut self, _: u64, _: &ValidationMetrics) {}
-    fn note(&mut self, message: &str) {
-        panic!("unexpected notice: {message}");
-    }
-}
-
 fn config(calibration_frames: usize) -> TrainConfig {
-    let mut c = TrainConfig::for_preset(Preset::Tiny);
-    c.budget = Budget::Steps(3);
-    c.data = DataSource::Synthetic {
-        train: 1,
-        val: 0,
-        frames: 12,
-        seed: omnitrack_data::synth::DEFAULT_SEED,
-    };
-    c.workers = 1;
+    let mut c = tiny_config(3);
     c.bn_calibration_frames = calibration_frames;
     c
-}
-
-/// Trains `config` in `dir` and returns the network of its last checkpoint.
-fn trained(config: &TrainConfig, dir: &Path) -> OmniTrack<B> {
-    let device = Default::default();
-    Trainer::<B>::new(config.clone(), dir, false, device)
-        .unwrap()
-        .run(&mut Silent)
-        .unwrap();
-    let loaded = checkpoint::load::<B, OmniTrack<B>, TrainOptimizer<B>>(dir, &device).unwrap();
-    config
-        .model
-        .init::<B>(&device)
-        .unwrap()
-        .load_record(loaded.model)
 }
 
 /// Every running mean and variance of the backbone, concatenated.

@@ -1,46 +1,22 @@
 //! A run started from a checkpoint's network (`TrainConfig::init`, `train --init`) begins with
 //! exactly its weights, and one with another architecture is refused before anything is written.
 
+mod common;
+
 use std::path::Path;
 
-use burn::backend::{Autodiff, NdArray};
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::prelude::*;
-use omnitrack_model::omnitrack::OmniTrack;
-use omnitrack_model::preset::Preset;
+use common::{B, tiny_config, trained};
 use omnitrack_train::TrainError;
-use omnitrack_train::checkpoint;
-use omnitrack_train::config::{Budget, DataSource, TrainConfig};
-use omnitrack_train::log::ValidationMetrics;
-use omnitrack_train::optim::TrainOptimizer;
-use omnitrack_train::step::ClipStats;
-use omnitrack_train::trainer::{Progress, Trainer};
-
-type B = Autodiff<NdArray<f32>>;
-
-struct Silent;
-
-impl Progress for Silent {
-    fn step(&mut self, _: u64, _: u64, _: &ClipStats) {}
-    fn validated(&mut self, _: u64, _: &ValidationMetrics) {}
-    fn note(&mut self, message: &str) {
-        panic!("unexpected notice: {message}");
-    }
-}
+use omnitrack_train::config::TrainConfig;
+use omnitrack_train::trainer::Trainer;
 
 /// A tiny run of `steps` steps from `seed`, without BatchNorm re-estimation (which would
 /// change the statistics of the saved network).
 fn config(steps: u64, seed: u64) -> TrainConfig {
-    let mut c = TrainConfig::for_preset(Preset::Tiny);
-    c.budget = Budget::Steps(steps);
+    let mut c = tiny_config(steps);
     c.seed = seed;
-    c.data = DataSource::Synthetic {
-        train: 1,
-        val: 0,
-        frames: 12,
-        seed: omnitrack_data::synth::DEFAULT_SEED,
-    };
-    c.workers = 1;
     c.bn_calibration_frames = 0;
     c
 }
@@ -57,19 +33,8 @@ impl ModuleVisitor<B> for Flatten {
 
 /// Runs `config` in `dir` and returns the weights of its last checkpoint.
 fn trained_weights(config: &TrainConfig, dir: &Path) -> Vec<f32> {
-    let device = Default::default();
-    Trainer::<B>::new(config.clone(), dir, false, device)
-        .unwrap()
-        .run(&mut Silent)
-        .unwrap();
-    let loaded = checkpoint::load::<B, OmniTrack<B>, TrainOptimizer<B>>(dir, &device).unwrap();
-    let model = config
-        .model
-        .init::<B>(&device)
-        .unwrap()
-        .load_record(loaded.model);
     let mut all = Flatten(Vec::new());
-    model.visit(&mut all);
+    trained(config, dir).visit(&mut all);
     all.0
 }
 
