@@ -16,19 +16,24 @@
 //! 1. no tracked tracklet (sequence start, or every track lost) → **Ensemble**;
 //! 2. `m < degraded_confidence` (0.3) → **TBD**: the track instances have lost their targets and
 //!    association over all outputs with the motion model takes over;
-//! 3. `m ≥ stable_confidence` (0.6) and `c ≤ max_crowding` (0.2) and `n ≤ max_new_rate` (0.25)
-//!    and `l = 0` on this frame and the `stable_frames − 1` (4) frames before it → **E2E**: a scene
-//!    that has stayed stable, the decoder's own identities are trusted;
-//! 4. otherwise → **Ensemble**.
+//! 3. `m ≥ stable_confidence` (0.3) and `c ≤ max_crowding` (1.0) and `n ≤ max_new_rate` (no
+//!    limit) and `l = 0` on this frame and the `stable_frames − 1` (0) frames before it → **E2E**:
+//!    the decoder's own identities are trusted;
+//! 4. otherwise → **Ensemble**: a tracklet is lost (re-entry, occlusion), so TBD's association
+//!    may recover what E2E dropped.
 //!
-//! The streak of stable frames (hysteresis) keeps a scene that hovers at a threshold from sending
-//! single frames to E2E: each switch changes the tracklet set, and the rest of the sequence
-//! follows another path. The streak restarts with every sequence ([`BranchController::reset`]).
+//! With the defaults, crowding and arrivals do not decide and the rule reads: E2E while every
+//! confirmed target is tracked with confidence, the ensemble while one is lost. The tighter
+//! thresholds stay available (`--tracker-config`); a streak of `stable_frames` keeps a scene that
+//! hovers at a threshold from sending single frames to E2E, and restarts with every sequence
+//! ([`BranchController::reset`]).
 //!
-//! `stable_frames` (5) was chosen with the shipped checkpoint on 12 tuning sequences
-//! (`synth-train-0010`…`0021`, neither trained nor validated on, not the test split): HOTA 50.11
-//! with a streak of 1, 50.49 with 5, 49.84 with 15, against 50.23 for the ensemble and 49.67 for
-//! TBD alone. The other thresholds are starting points, not tuned values.
+//! The defaults were chosen for the shipped checkpoint on 12 tuning sequences
+//! (`synth-train-0040`…`0051`: neither trained nor validated on, not the test split), COMBINED
+//! HOTA: 58.91 with them, 57.60 with them and a streak of 5, 57.84 with the earlier thresholds
+//! (`stable_confidence` 0.6, `max_crowding` 0.2, `max_new_rate` 0.25, a streak of 5), against
+//! 58.13 for the ensemble, 57.66 for TBD and 56.35 for E2E alone. README ("Tracklet Management")
+//! has the check on 18 further sequences.
 
 use std::fmt;
 use std::str::FromStr;
@@ -116,8 +121,8 @@ pub struct ControllerConfig {
     pub crowding_iou: f64,
     /// Largest crowding fraction of a stable scene.
     pub max_crowding: f64,
-    /// Largest new-object rate of a stable scene.
-    pub max_new_rate: f64,
+    /// Largest new-object rate of a stable scene; `None` (the default) sets no limit.
+    pub max_new_rate: Option<f64>,
     /// Consecutive stable frames, this one included, before E2E runs (at least 1).
     pub stable_frames: usize,
 }
@@ -125,12 +130,12 @@ pub struct ControllerConfig {
 impl Default for ControllerConfig {
     fn default() -> Self {
         Self {
-            stable_confidence: 0.6,
+            stable_confidence: 0.3,
             degraded_confidence: 0.3,
             crowding_iou: 0.3,
-            max_crowding: 0.2,
-            max_new_rate: 0.25,
-            stable_frames: 5,
+            max_crowding: 1.0,
+            max_new_rate: None,
+            stable_frames: 1,
         }
     }
 }
@@ -152,7 +157,9 @@ impl ControllerConfig {
         )?;
         check_range("controller.crowding_iou", self.crowding_iou, 0.0, 1.0)?;
         check_range("controller.max_crowding", self.max_crowding, 0.0, 1.0)?;
-        check_range("controller.max_new_rate", self.max_new_rate, 0.0, f64::MAX)?;
+        if let Some(rate) = self.max_new_rate {
+            check_range("controller.max_new_rate", rate, 0.0, f64::MAX)?;
+        }
         check_at_least_one("controller.stable_frames", self.stable_frames)?;
         if self.degraded_confidence > self.stable_confidence {
             return Err(InferError::InvalidConfig {
@@ -282,7 +289,7 @@ impl BranchController {
         let stable = scene.mean_track_confidence.is_some_and(|m| {
             m >= c.stable_confidence
                 && scene.crowding <= c.max_crowding
-                && scene.new_object_rate <= c.max_new_rate
+                && c.max_new_rate.is_none_or(|n| scene.new_object_rate <= n)
                 && scene.lost_tracklets == 0
         });
         self.streak = if stable { self.streak + 1 } else { 0 };
@@ -323,15 +330,26 @@ mod tests {
             .collect()
     }
 
-    /// The per-frame rule alone: a streak of one frame.
-    fn choose(ts: &[Tracklet], outputs: &FrameOutputs) -> Branch {
-        let mut c = BranchController::new(ControllerConfig {
-            stable_frames: 1,
-            ..ControllerConfig::default()
-        })
-        .unwrap();
+    /// The thresholds before they were chosen again: a stable scene must also be uncrowded and
+    /// without many arrivals.
+    const STRICT: ControllerConfig = ControllerConfig {
+        stable_confidence: 0.6,
+        degraded_confidence: 0.3,
+        crowding_iou: 0.3,
+        max_crowding: 0.2,
+        max_new_rate: Some(0.25),
+        stable_frames: 1,
+    };
+
+    /// The per-frame rule alone (`config` has a streak of one frame).
+    fn choose_with(config: ControllerConfig, ts: &[Tracklet], outputs: &FrameOutputs) -> Branch {
+        let mut c = BranchController::new(config).unwrap();
         let scene = c.measure(ts, outputs, &TH, W);
         c.choose(&scene)
+    }
+
+    fn choose(ts: &[Tracklet], outputs: &FrameOutputs) -> Branch {
+        choose_with(ControllerConfig::default(), ts, outputs)
     }
 
     #[test]
@@ -363,25 +381,34 @@ mod tests {
             vec![],
         );
         assert_eq!(choose(&ts, &stable), Branch::E2e);
+        assert_eq!(choose_with(STRICT, &ts, &stable), Branch::E2e);
         let degraded = FrameOutputs::new(
             vec![out(100.0, 0.2), out(400.0, 0.1), out(700.0, 0.3)],
             vec![],
         );
         assert_eq!(choose(&ts, &degraded), Branch::Tbd);
+        let unsure = FrameOutputs::new(
+            vec![out(100.0, 0.5), out(400.0, 0.4), out(700.0, 0.5)],
+            vec![],
+        );
+        assert_eq!(choose(&ts, &unsure), Branch::E2e);
+        assert_eq!(choose_with(STRICT, &ts, &unsure), Branch::Ensemble);
         let arrivals = FrameOutputs::new(
             stable.track_outputs.clone(),
             vec![out(200.0, 0.9), out(900.0, 0.8)],
         );
-        assert_eq!(choose(&ts, &arrivals), Branch::Ensemble);
+        assert_eq!(choose(&ts, &arrivals), Branch::E2e);
+        assert_eq!(choose_with(STRICT, &ts, &arrivals), Branch::Ensemble);
         // A confident candidate on an existing track is no new object.
         let echo = FrameOutputs::new(stable.track_outputs.clone(), vec![out(101.0, 0.9)]);
-        assert_eq!(choose(&ts, &echo), Branch::E2e);
+        assert_eq!(choose_with(STRICT, &ts, &echo), Branch::E2e);
         let crowd = tracks(&[100.0, 110.0, 700.0]);
         let crowded = FrameOutputs::new(
             vec![out(100.0, 0.9), out(110.0, 0.9), out(700.0, 0.9)],
             vec![],
         );
-        assert_eq!(choose(&crowd, &crowded), Branch::Ensemble);
+        assert_eq!(choose(&crowd, &crowded), Branch::E2e);
+        assert_eq!(choose_with(STRICT, &crowd, &crowded), Branch::Ensemble);
         assert_eq!(choose(&[], &FrameOutputs::default()), Branch::Ensemble);
     }
 
@@ -392,7 +419,7 @@ mod tests {
         let unsure = FrameOutputs::new(vec![out(100.0, 0.9), out(400.0, 0.2)], vec![]);
         let mut c = BranchController::new(ControllerConfig {
             stable_frames: 3,
-            ..ControllerConfig::default()
+            ..STRICT
         })
         .unwrap();
         let run = |frames: &[&FrameOutputs], c: &mut BranchController| -> Vec<Branch> {
@@ -432,5 +459,10 @@ mod tests {
             ..ControllerConfig::default()
         };
         assert!(BranchController::new(bad).is_err());
+        let negative = ControllerConfig {
+            max_new_rate: Some(-0.1),
+            ..ControllerConfig::default()
+        };
+        assert!(BranchController::new(negative).is_err());
     }
 }

@@ -675,11 +675,10 @@ mod tests {
             vec![obj(102.0, 0.9), obj(502.0, 0.9)],
         );
         assert_eq!((r.branch, ids(&r)), (Branch::Tbd, vec![1, 2]));
-        let r = step(
-            &mut m,
-            vec![obj(103.0, 0.9), obj(503.0, 0.9)],
-            vec![obj(800.0, 0.9)],
-        );
+        // A target that E2E loses sends the next frames to the ensemble, where TBD may recover it.
+        let r = step(&mut m, vec![obj(103.0, 0.9), obj(503.0, 0.05)], vec![]);
+        assert_eq!((r.branch, ids(&r)), (Branch::E2e, vec![1]));
+        let r = step(&mut m, vec![obj(104.0, 0.9), obj(504.0, 0.9)], vec![]);
         assert_eq!(r.branch, Branch::Ensemble);
         assert!(
             manager(Mode::Tbd)
