@@ -640,14 +640,18 @@ mod tests {
         let flex_dev = Default::default();
         let mut flex_net = cfg.init::<Flex>(&flex_dev).unwrap();
         copy_weights(&nd_net, &mut flex_net);
-        // With unit running statistics an untrained net amplifies its input (S5 ≈ 100 for a unit
-        // input); it is positively homogeneous (no biases, β = 0), so a 0.01-scaled input gives
-        // O(1) features on which an absolute 1e-4 tolerance is meaningful.
+        // With unit running statistics an untrained net amplifies its input by a factor that
+        // depends on the random weights; it is positively homogeneous (no biases, β = 0), so
+        // dividing the input by its S5 peak gives features of peak 1, on which an absolute 1e-4
+        // tolerance is meaningful whatever the draw.
         let x = Tensor::<Nd, 4>::random([1, 3, 64, 96], Distribution::Normal(0.0, 0.01), &nd_dev);
+        let raw_peak = nd_net.forward(x.clone()).s5.abs().max().into_scalar();
+        assert!(raw_peak > 0.0, "the untrained net is dead: S5 is all zero");
+        let x = x / raw_peak;
         let a = nd_net.forward(x.clone());
         let b = flex_net.forward(Tensor::from_data(x.into_data(), &flex_dev));
         let peak = a.s5.clone().abs().max().into_scalar();
-        assert!(peak > 0.1 && peak < 100.0, "S5 peak {peak}");
+        assert!((peak - 1.0).abs() < 1e-3, "S5 peak {peak}");
         for (a, b) in [(a.s3, b.s3), (a.s4, b.s4), (a.s5, b.s5)] {
             a.into_data()
                 .assert_approx_eq::<f32>(&b.into_data(), Tolerance::absolute(1e-4));
