@@ -16,24 +16,30 @@
 //! 1. no tracked tracklet (sequence start, or every track lost) → **Ensemble**;
 //! 2. `m < degraded_confidence` (0.3) → **TBD**: the track instances have lost their targets and
 //!    association over all outputs with the motion model takes over;
-//! 3. `m ≥ stable_confidence` (0.3) and `c ≤ max_crowding` (1.0) and `n ≤ max_new_rate` (no
-//!    limit) and `l = 0` on this frame and the `stable_frames − 1` (0) frames before it → **E2E**:
-//!    the decoder's own identities are trusted;
-//! 4. otherwise → **Ensemble**: a tracklet is lost (re-entry, occlusion), so TBD's association
-//!    may recover what E2E dropped.
+//! 3. `m ≥ stable_confidence` (0.6) and `c ≤ max_crowding` (0.2) and `n ≤ max_new_rate` (0.25)
+//!    and `l = 0` on this frame and the `stable_frames − 1` (4) frames before it → **E2E**: the
+//!    decoder's own identities are trusted;
+//! 4. otherwise → **Ensemble**: a tracklet is lost (re-entry, occlusion), targets crowd or arrive,
+//!    so TBD's association may recover what E2E dropped.
 //!
-//! With the defaults, crowding and arrivals do not decide and the rule reads: E2E while every
-//! confirmed target is tracked with confidence, the ensemble while one is lost. The tighter
-//! thresholds stay available (`--tracker-config`); a streak of `stable_frames` keeps a scene that
-//! hovers at a threshold from sending single frames to E2E, and restarts with every sequence
-//! ([`BranchController::reset`]).
+//! The streak keeps a scene that hovers at a threshold from sending single frames to E2E, and
+//! restarts with every sequence ([`BranchController::reset`]). In an E2E frame of `auto`, births
+//! still need the ensemble's `e2e_birth_score` (see [`crate::ensemble`]).
 //!
-//! The defaults were chosen for the shipped checkpoint on 12 tuning sequences
-//! (`synth-train-0040`…`0051`: neither trained nor validated on, not the test split), COMBINED
-//! HOTA: 58.91 with them, 57.60 with them and a streak of 5, 57.84 with the earlier thresholds
-//! (`stable_confidence` 0.6, `max_crowding` 0.2, `max_new_rate` 0.25, a streak of 5), against
-//! 58.13 for the ensemble, 57.66 for TBD and 56.35 for E2E alone. README ("Tracklet Management")
-//! has the check on 18 further sequences.
+//! Since the ensemble takes E2E's output wherever both branches keep a tracklet, an E2E frame
+//! differs from an ensemble frame only where E2E alone keeps or starts a track, without TBD's
+//! motion gate or a supporting candidate. Sending every confident frame there cost HOTA on
+//! sequences nothing was chosen on; the strict rule sends few frames there. Measured with the
+//! shipped checkpoint on training-split sequences it was neither trained nor validated on
+//! (COMBINED HOTA; paired `auto` − `ensemble` per sequence, mean ± standard error):
+//!
+//! | rule | `synth-train-0040`…`0069` | `0070`…`0099` |
+//! |---|---|---|
+//! | these defaults | 57.32 (+0.03 ± 0.10) | 56.18 (+0.13 ± 0.11) |
+//! | E2E whenever `m ≥ 0.3` and `l = 0`, no streak | 58.11 (+0.81 ± 0.50) | 55.66 (−0.41 ± 0.38) |
+//! | `ensemble` | 57.30 | 56.08 |
+//!
+//! README ("Tracklet Management") has the test-split figures.
 
 use std::fmt;
 use std::str::FromStr;
@@ -130,12 +136,12 @@ pub struct ControllerConfig {
 impl Default for ControllerConfig {
     fn default() -> Self {
         Self {
-            stable_confidence: 0.3,
+            stable_confidence: 0.6,
             degraded_confidence: 0.3,
             crowding_iou: 0.3,
-            max_crowding: 1.0,
-            max_new_rate: None,
-            stable_frames: 1,
+            max_crowding: 0.2,
+            max_new_rate: Some(0.25),
+            stable_frames: 5,
         }
     }
 }
@@ -330,20 +336,23 @@ mod tests {
             .collect()
     }
 
-    /// The thresholds before they were chosen again: a stable scene must also be uncrowded and
-    /// without many arrivals.
-    const STRICT: ControllerConfig = ControllerConfig {
-        stable_confidence: 0.6,
+    /// A looser rule, the default of an earlier network: confidence alone makes a scene stable.
+    const LOOSE: ControllerConfig = ControllerConfig {
+        stable_confidence: 0.3,
         degraded_confidence: 0.3,
         crowding_iou: 0.3,
-        max_crowding: 0.2,
-        max_new_rate: Some(0.25),
+        max_crowding: 1.0,
+        max_new_rate: None,
         stable_frames: 1,
     };
 
-    /// The per-frame rule alone (`config` has a streak of one frame).
+    /// The per-frame rule of `config` alone, without its streak.
     fn choose_with(config: ControllerConfig, ts: &[Tracklet], outputs: &FrameOutputs) -> Branch {
-        let mut c = BranchController::new(config).unwrap();
+        let mut c = BranchController::new(ControllerConfig {
+            stable_frames: 1,
+            ..config
+        })
+        .unwrap();
         let scene = c.measure(ts, outputs, &TH, W);
         c.choose(&scene)
     }
@@ -381,7 +390,7 @@ mod tests {
             vec![],
         );
         assert_eq!(choose(&ts, &stable), Branch::E2e);
-        assert_eq!(choose_with(STRICT, &ts, &stable), Branch::E2e);
+        assert_eq!(choose_with(LOOSE, &ts, &stable), Branch::E2e);
         let degraded = FrameOutputs::new(
             vec![out(100.0, 0.2), out(400.0, 0.1), out(700.0, 0.3)],
             vec![],
@@ -391,24 +400,24 @@ mod tests {
             vec![out(100.0, 0.5), out(400.0, 0.4), out(700.0, 0.5)],
             vec![],
         );
-        assert_eq!(choose(&ts, &unsure), Branch::E2e);
-        assert_eq!(choose_with(STRICT, &ts, &unsure), Branch::Ensemble);
+        assert_eq!(choose(&ts, &unsure), Branch::Ensemble);
+        assert_eq!(choose_with(LOOSE, &ts, &unsure), Branch::E2e);
         let arrivals = FrameOutputs::new(
             stable.track_outputs.clone(),
             vec![out(200.0, 0.9), out(900.0, 0.8)],
         );
-        assert_eq!(choose(&ts, &arrivals), Branch::E2e);
-        assert_eq!(choose_with(STRICT, &ts, &arrivals), Branch::Ensemble);
+        assert_eq!(choose(&ts, &arrivals), Branch::Ensemble);
+        assert_eq!(choose_with(LOOSE, &ts, &arrivals), Branch::E2e);
         // A confident candidate on an existing track is no new object.
         let echo = FrameOutputs::new(stable.track_outputs.clone(), vec![out(101.0, 0.9)]);
-        assert_eq!(choose_with(STRICT, &ts, &echo), Branch::E2e);
+        assert_eq!(choose(&ts, &echo), Branch::E2e);
         let crowd = tracks(&[100.0, 110.0, 700.0]);
         let crowded = FrameOutputs::new(
             vec![out(100.0, 0.9), out(110.0, 0.9), out(700.0, 0.9)],
             vec![],
         );
-        assert_eq!(choose(&crowd, &crowded), Branch::E2e);
-        assert_eq!(choose_with(STRICT, &crowd, &crowded), Branch::Ensemble);
+        assert_eq!(choose(&crowd, &crowded), Branch::Ensemble);
+        assert_eq!(choose_with(LOOSE, &crowd, &crowded), Branch::E2e);
         assert_eq!(choose(&[], &FrameOutputs::default()), Branch::Ensemble);
     }
 
@@ -419,7 +428,7 @@ mod tests {
         let unsure = FrameOutputs::new(vec![out(100.0, 0.9), out(400.0, 0.2)], vec![]);
         let mut c = BranchController::new(ControllerConfig {
             stable_frames: 3,
-            ..STRICT
+            ..ControllerConfig::default()
         })
         .unwrap();
         let run = |frames: &[&FrameOutputs], c: &mut BranchController| -> Vec<Branch> {

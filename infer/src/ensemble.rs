@@ -2,7 +2,9 @@
 //! decisions over the same tracklets and outputs.
 //!
 //! - A tracklet both branches update **agrees** and keeps its identity; when the branches chose
-//!   different outputs, TBD's is used: it passed the motion gate as well as the score test.
+//!   different outputs, E2E's is used (`on_disagreement`). E2E's output is the tracklet's own
+//!   FlexiTrack output (or its re-entry candidate), while TBD's may be another tracklet's: TBD
+//!   treats every output as an anonymous detection, so its choice is where swaps come from.
 //! - A tracklet only one branch updates is **recovered** by that branch. An update only E2E
 //!   proposes from the tracklet's own FlexiTrack output must be **supported** by a candidate
 //!   (a learnable-instance output on the same object: wrap-aware IoU ≥ `support_iou`, score ≥
@@ -19,10 +21,12 @@
 //!   tracklet born on a weak hallucinated candidate is kept alive by its track instance, whose
 //!   confidence grows on it.
 //!
-//! Each rule was measured on the held-out validation sequences with the shipped checkpoint
+//! Each rule was measured on the held-out validation sequences with an earlier, weaker network
 //! (README, "Tracklet Management"): the union of both branches gave HOTA 40.6 with 1148 false
 //! positives; the support rule 42.8; the birth threshold 47.2 (337 false positives); preferring
-//! TBD's output 47.6. Without any E2E-only update (no recovery) it was 47.3.
+//! TBD's output 47.6. Without any E2E-only update (no recovery) it was 47.3. With the shipped
+//! network, whose track instances keep their targets better, preferring E2E's output raised the
+//! ensemble from 56.79 to 57.30 HOTA on 30 tuning sequences (`synth-train-0040`…`0069`).
 
 use serde::{Deserialize, Serialize};
 
@@ -30,6 +34,16 @@ use crate::association::{suppress_duplicates, wrap_iou};
 use crate::decision::BranchDecision;
 use crate::decoder::{FrameOutputs, OutputRef, OutputSource};
 use crate::error::{Result, check_range};
+
+/// Whose output a tracklet takes when both branches update it with different outputs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Preference {
+    /// The E2E branch's: the tracklet's own FlexiTrack output or its re-entry candidate.
+    E2e,
+    /// The TBD branch's: the output its motion-gated association chose.
+    Tbd,
+}
 
 /// Priority bonus of an update both branches agree on, above any score.
 const AGREEMENT: f64 = 2.0;
@@ -42,8 +56,10 @@ pub struct EnsembleConfig {
     pub support_iou: f64,
     /// Least score of a supporting candidate.
     pub support_score: f64,
-    /// Least score of a birth only E2E proposes.
+    /// Least score of a birth only E2E proposes, here and in the E2E frames of `auto`.
     pub e2e_birth_score: f64,
+    /// Whose output wins when both branches update a tracklet with different outputs.
+    pub on_disagreement: Preference,
 }
 
 impl Default for EnsembleConfig {
@@ -52,6 +68,7 @@ impl Default for EnsembleConfig {
             support_iou: 0.5,
             support_score: 0.3,
             e2e_birth_score: 0.7,
+            on_disagreement: Preference::E2e,
         }
     }
 }
@@ -79,7 +96,10 @@ pub(crate) fn fuse(
         .updates
         .iter()
         .zip(&tbd.updates)
-        .map(|(&e, &t)| propose(e.filter(|&r| t.is_some() || supported(r)), t, outputs))
+        .map(|(&e, &t)| {
+            let e = e.filter(|&r| t.is_some() || supported(r));
+            propose(e, t, config.on_disagreement, outputs)
+        })
         .collect();
     let mut fused = BranchDecision::none(proposals.len());
     let candidates: Vec<usize> = (0..proposals.len())
@@ -102,6 +122,19 @@ pub(crate) fn fuse(
     fused
 }
 
+/// Drops the births of an E2E decision that score below `e2e_birth_score`: in `auto`, the
+/// tracklets an E2E frame starts are kept up by the ensemble afterwards, so they must pass the
+/// ensemble's test. E2E's τ_I alone let through weak candidates that became ghost tracks.
+pub(crate) fn confident_births(
+    mut e2e: BranchDecision,
+    outputs: &FrameOutputs,
+    config: &EnsembleConfig,
+) -> BranchDecision {
+    e2e.births
+        .retain(|&r| outputs.output(r).score >= config.e2e_birth_score);
+    e2e
+}
+
 /// Whether `r` is a candidate, or a FlexiTrack output that a candidate backs.
 fn is_supported(r: OutputRef, outputs: &FrameOutputs, config: &EnsembleConfig, width: f64) -> bool {
     if r.source == OutputSource::Candidate {
@@ -117,11 +150,18 @@ fn is_supported(r: OutputRef, outputs: &FrameOutputs, config: &EnsembleConfig, w
 fn propose(
     e2e: Option<OutputRef>,
     tbd: Option<OutputRef>,
+    prefer: Preference,
     outputs: &FrameOutputs,
 ) -> Option<(OutputRef, f64)> {
     let score = |r: OutputRef| outputs.output(r).score;
     match (e2e, tbd) {
-        (Some(_), Some(t)) => Some((t, AGREEMENT + score(t))),
+        (Some(e), Some(t)) => {
+            let r = match prefer {
+                Preference::E2e => e,
+                Preference::Tbd => t,
+            };
+            Some((r, AGREEMENT + score(r)))
+        }
         (Some(r), None) | (None, Some(r)) => Some((r, score(r))),
         (None, None) => None,
     }
@@ -239,25 +279,64 @@ mod tests {
 
     #[test]
     fn agreement_beats_a_single_branch_on_the_same_object() {
-        // Tracklets 0 and 1 both claim the object at x = 100; both branches back tracklet 1.
-        let outputs = FrameOutputs::new(vec![out(100.0, 0.95), out(101.0, 0.7)], vec![]);
+        // Tracklets 0 and 1 both claim the object at x = 100, tracklet 0 backed by a candidate;
+        // both branches update tracklet 1, TBD with tracklet 0's output.
+        let outputs = FrameOutputs::new(
+            vec![out(100.0, 0.95), out(101.0, 0.7)],
+            vec![out(100.5, 0.9)],
+        );
         let e2e = decision(
             vec![Some(OutputRef::track(0)), Some(OutputRef::track(1))],
             vec![],
         );
         let tbd = decision(vec![None, Some(OutputRef::track(0))], vec![]);
-        let f = fuse(&e2e, &tbd, &outputs, &EnsembleConfig::default(), 0.6, W);
-        assert_eq!(f.updates, vec![None, Some(OutputRef::track(0))]);
+        let fused = |on_disagreement| {
+            let config = EnsembleConfig {
+                on_disagreement,
+                ..EnsembleConfig::default()
+            };
+            fuse(&e2e, &tbd, &outputs, &config, 0.6, W).updates
+        };
+        assert_eq!(
+            fused(Preference::E2e),
+            vec![None, Some(OutputRef::track(1))]
+        );
+        assert_eq!(
+            fused(Preference::Tbd),
+            vec![None, Some(OutputRef::track(0))]
+        );
     }
 
     #[test]
-    fn on_disagreement_the_tbd_choice_wins() {
-        // E2E keeps its FlexiTrack output; TBD's motion gate chose a candidate beside it.
-        let outputs = FrameOutputs::new(vec![out(100.0, 0.95)], vec![out(104.0, 0.6)]);
-        let e2e = decision(vec![Some(OutputRef::track(0))], vec![]);
-        let tbd = decision(vec![Some(OutputRef::candidate(0))], vec![]);
-        let f = fuse(&e2e, &tbd, &outputs, &EnsembleConfig::default(), 0.6, W);
-        assert_eq!(f.updates, vec![Some(OutputRef::candidate(0))]);
+    fn on_disagreement_the_preferred_choice_wins() {
+        // Tracklet 0: E2E keeps its FlexiTrack output, TBD's motion gate chose a candidate
+        // beside it. Tracklets 1 and 2 crossed: TBD swapped their outputs, E2E did not.
+        let outputs = FrameOutputs::new(
+            vec![out(100.0, 0.95), out(300.0, 0.9), out(330.0, 0.9)],
+            vec![out(104.0, 0.6)],
+        );
+        let tracks = |order: [usize; 3]| order.map(|i| Some(OutputRef::track(i))).to_vec();
+        let e2e = decision(tracks([0, 1, 2]), vec![]);
+        let tbd = decision(
+            vec![
+                Some(OutputRef::candidate(0)),
+                Some(OutputRef::track(2)),
+                Some(OutputRef::track(1)),
+            ],
+            vec![],
+        );
+        let fused = |on_disagreement| {
+            let config = EnsembleConfig {
+                on_disagreement,
+                ..EnsembleConfig::default()
+            };
+            fuse(&e2e, &tbd, &outputs, &config, 0.6, W)
+        };
+        let f = fused(Preference::E2e);
+        assert_eq!(f.updates, tracks([0, 1, 2]));
+        assert!(f.births.is_empty(), "the unused candidate starts nothing");
+        let f = fused(Preference::Tbd);
+        assert_eq!(f.updates, tbd.updates);
         assert!(
             f.births.is_empty(),
             "the unused track output starts nothing"

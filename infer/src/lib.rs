@@ -37,7 +37,7 @@ pub mod writer;
 pub use branch_controller::{Branch, BranchController, ControllerConfig, Mode, SceneState};
 pub use decoder::{DecoderOutput, FrameOutputs, OutputRef, OutputSource};
 pub use e2e::E2eConfig;
-pub use ensemble::EnsembleConfig;
+pub use ensemble::{EnsembleConfig, Preference};
 pub use error::{InferError, Result};
 pub use kalman::{KalmanBox, KalmanConfig};
 pub use pipeline::{

@@ -266,7 +266,13 @@ impl TrackletManager {
     fn decide(&self, branch: Branch, outputs: &FrameOutputs) -> Result<BranchDecision> {
         let (c, dup, w) = (&self.config, self.config.duplicate_iou, self.width);
         match branch {
-            Branch::E2e => e2e::decide(&self.tracklets, outputs, &c.e2e, dup, w),
+            Branch::E2e => {
+                let d = e2e::decide(&self.tracklets, outputs, &c.e2e, dup, w)?;
+                Ok(match self.mode {
+                    Mode::Auto => ensemble::confident_births(d, outputs, &c.ensemble),
+                    _ => d,
+                })
+            }
             Branch::Tbd => tbd::decide(&self.tracklets, outputs, &c.tbd, dup, w),
             Branch::Ensemble => {
                 let a = e2e::decide(&self.tracklets, outputs, &c.e2e, dup, w)?;
@@ -352,6 +358,7 @@ mod tests {
 
     use super::*;
     use crate::decoder::DecoderOutput;
+    use crate::ensemble::Preference;
 
     const W: f64 = 1000.0;
 
@@ -663,22 +670,27 @@ mod tests {
         );
         // E2E once the scene has stayed stable for `stable_frames` frames.
         let streak = m.config().controller.stable_frames;
-        let branches: Vec<Branch> = (0..streak)
-            .map(|_| step(&mut m, vec![obj(101.0, 0.9), obj(501.0, 0.9)], vec![]).branch)
-            .collect();
         let mut expected = vec![Branch::Ensemble; streak - 1];
         expected.push(Branch::E2e);
-        assert_eq!(branches, expected);
+        let stable_run = |m: &mut TrackletManager| -> Vec<Branch> {
+            (0..streak)
+                .map(|_| step(m, vec![obj(101.0, 0.9), obj(501.0, 0.9)], vec![]).branch)
+                .collect()
+        };
+        assert_eq!(stable_run(&mut m), expected);
         let r = step(
             &mut m,
             vec![obj(102.0, 0.2), obj(502.0, 0.25)],
             vec![obj(102.0, 0.9), obj(502.0, 0.9)],
         );
         assert_eq!((r.branch, ids(&r)), (Branch::Tbd, vec![1, 2]));
-        // A target that E2E loses sends the next frames to the ensemble, where TBD may recover it.
-        let r = step(&mut m, vec![obj(103.0, 0.9), obj(503.0, 0.05)], vec![]);
+        // The streak starts again after it.
+        assert_eq!(stable_run(&mut m), expected);
+        // A target that E2E loses (its output below τ_U) sends the next frames to the ensemble,
+        // where TBD may recover it.
+        let r = step(&mut m, vec![obj(101.0, 0.9), obj(501.0, 0.45)], vec![]);
         assert_eq!((r.branch, ids(&r)), (Branch::E2e, vec![1]));
-        let r = step(&mut m, vec![obj(104.0, 0.9), obj(504.0, 0.9)], vec![]);
+        let r = step(&mut m, vec![obj(101.0, 0.9), obj(501.0, 0.9)], vec![]);
         assert_eq!(r.branch, Branch::Ensemble);
         assert!(
             manager(Mode::Tbd)
@@ -687,6 +699,36 @@ mod tests {
                 .scene
                 .is_none()
         );
+    }
+
+    #[test]
+    fn an_e2e_frame_of_auto_starts_only_confident_births() {
+        // Candidates at 0.6 (above τ_I, below the ensemble's 0.7) and at 0.8; arrivals and a
+        // single stable frame suffice for E2E here.
+        let config = ManagerConfig {
+            controller: ControllerConfig {
+                max_new_rate: None,
+                stable_frames: 1,
+                ..ControllerConfig::default()
+            },
+            ..ManagerConfig::default()
+        };
+        let tracklets_after = |mode| {
+            let mut m = TrackletManager::new(config, mode, W).unwrap();
+            step(&mut m, vec![], vec![obj(100.0, 0.9)]);
+            let r = step(
+                &mut m,
+                vec![obj(101.0, 0.9)],
+                vec![obj(600.0, 0.6), obj(800.0, 0.8)],
+            );
+            let hundreds = |t: &Tracklet| (t.prior_box(W).x / 100.0).round() as i64;
+            (
+                r.branch,
+                m.tracklets().iter().map(hundreds).collect::<Vec<_>>(),
+            )
+        };
+        assert_eq!(tracklets_after(Mode::Auto), (Branch::E2e, vec![1, 8]));
+        assert_eq!(tracklets_after(Mode::E2e), (Branch::E2e, vec![1, 8, 6]));
     }
 
     #[test]
@@ -742,16 +784,22 @@ mod tests {
         let path = dir.path().join("tracker.json");
         std::fs::write(
             &path,
-            r#"{"tbd": {"new_track_thresh": 0.8}, "duplicate_iou": 0.5}"#,
+            r#"{"tbd": {"new_track_thresh": 0.8}, "duplicate_iou": 0.5,
+                "ensemble": {"on_disagreement": "tbd"}}"#,
         )
         .unwrap();
         let c = ManagerConfig::from_json_file(&path).unwrap();
         assert_eq!((c.tbd.new_track_thresh, c.duplicate_iou), (0.8, 0.5));
+        assert_eq!(c.ensemble.on_disagreement, Preference::Tbd);
         assert_eq!(c.tbd.high_thresh, TbdConfig::default().high_thresh);
         assert_eq!(c.controller, ControllerConfig::default());
         for (text, needle) in [
             ("{\n  \"tbd\": {\"new_trak_thresh\": 0.8}\n}", "line 2"),
             ("{\"duplicate_iou\": 1.5}", "duplicate_iou"),
+            (
+                "{\"ensemble\": {\"on_disagreement\": \"both\"}}",
+                "unknown variant",
+            ),
             ("{\"e2e\": ", "EOF"),
         ] {
             std::fs::write(&path, text).unwrap();
