@@ -36,7 +36,7 @@
 //! | rule | `synth-train-0040`…`0069` | `0070`…`0099` |
 //! |---|---|---|
 //! | these defaults | 57.32 (+0.03 ± 0.10) | 56.18 (+0.13 ± 0.11) |
-//! | E2E whenever `m ≥ 0.3` and `l = 0`, no streak | 58.11 (+0.81 ± 0.50) | 55.66 (−0.41 ± 0.38) |
+//! | E2E whenever `m ≥ 0.3` and `l = 0`, no streak (births at 0.7 too) | 58.11 (+0.88 ± 0.50) | 55.66 (−0.41 ± 0.38) |
 //! | `ensemble` | 57.30 | 56.08 |
 //!
 //! README ("Tracklet Management") has the test-split figures.
@@ -127,7 +127,7 @@ pub struct ControllerConfig {
     pub crowding_iou: f64,
     /// Largest crowding fraction of a stable scene.
     pub max_crowding: f64,
-    /// Largest new-object rate of a stable scene; `None` (the default) sets no limit.
+    /// Largest new-object rate of a stable scene; `None` sets no limit.
     pub max_new_rate: Option<f64>,
     /// Consecutive stable frames, this one included, before E2E runs (at least 1).
     pub stable_frames: usize,

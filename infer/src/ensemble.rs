@@ -131,8 +131,13 @@ pub(crate) fn confident_births(
     config: &EnsembleConfig,
 ) -> BranchDecision {
     e2e.births
-        .retain(|&r| outputs.output(r).score >= config.e2e_birth_score);
+        .retain(|&r| is_confident_birth(r, outputs, config));
     e2e
+}
+
+/// Whether a birth only E2E proposes scores high enough to start a tracklet.
+fn is_confident_birth(r: OutputRef, outputs: &FrameOutputs, config: &EnsembleConfig) -> bool {
+    outputs.output(r).score >= config.e2e_birth_score
 }
 
 /// Whether `r` is a candidate, or a FlexiTrack output that a candidate backs.
@@ -178,9 +183,8 @@ fn fuse_births(
     width: f64,
 ) -> Vec<OutputRef> {
     let mut births: Vec<OutputRef> = Vec::new();
-    let confident = |r: &&OutputRef| {
-        tbd.births.contains(r) || outputs.output(**r).score >= config.e2e_birth_score
-    };
+    let confident =
+        |r: &&OutputRef| tbd.births.contains(r) || is_confident_birth(**r, outputs, config);
     for &r in e2e.births.iter().filter(confident).chain(&tbd.births) {
         if !births.contains(&r) && !fused.uses(r) {
             births.push(r);
