@@ -14,13 +14,20 @@ struct GradCheck<'a> {
     grads: &'a <TestAutodiff as AutodiffBackend>::Gradients,
     checked: usize,
     missing: Vec<String>,
+    /// The module path of the parameter being visited, so that a failure names it.
+    path: Vec<String>,
 }
+
+/// Burn's multi-head attention always has a key bias. It adds the same score to every key of a
+/// query, which the softmax cancels, so its gradient is zero but for rounding: it is not checked.
+const SHIFT_INVARIANT: &str = "self_attention.key.bias";
 
 impl ModuleVisitor<TestAutodiff> for GradCheck<'_> {
     fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<TestAutodiff, D>>) {
         let value = param.val();
         // Running statistics are visited too but never require gradients.
-        if !value.is_require_grad() {
+        let path = self.path.join(".");
+        if !value.is_require_grad() || path.ends_with(SHIFT_INVARIANT) {
             return;
         }
         self.checked += 1;
@@ -29,13 +36,22 @@ impl ModuleVisitor<TestAutodiff> for GradCheck<'_> {
             Some(m) if m.is_finite() && m > 0.0 => {}
             other => self
                 .missing
-                .push(format!("{:?} {:?}: {other:?}", param.id, value.dims())),
+                .push(format!("{path} {:?}: {other:?}", value.dims())),
         }
+    }
+
+    fn enter_module(&mut self, name: &str, _container_type: &str) {
+        self.path.push(name.to_string());
+    }
+
+    fn exit_module(&mut self, _name: &str, _container_type: &str) {
+        self.path.pop();
     }
 }
 
 /// Asserts that every trainable parameter of `module` has a finite, non-zero gradient and returns
-/// how many parameter tensors were checked.
+/// how many parameter tensors were checked (all but the attention key biases Burn adds, which
+/// cannot learn).
 pub fn assert_every_param_has_grad<M: Module<TestAutodiff>>(
     module: &M,
     grads: &<TestAutodiff as AutodiffBackend>::Gradients,
@@ -44,6 +60,7 @@ pub fn assert_every_param_has_grad<M: Module<TestAutodiff>>(
         grads,
         checked: 0,
         missing: Vec::new(),
+        path: Vec::new(),
     };
     module.visit(&mut check);
     assert!(

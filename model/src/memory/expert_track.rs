@@ -301,8 +301,9 @@ mod tests {
         let (out, written) = run(&memory, &frames(5), &device);
         let loss = out.content.powi_scalar(2).sum();
         let grads = loss.backward();
-        // router 2 × (W, b), MoE keys + 4, selector 4 × (W, b), balance (W, b).
-        assert_eq!(assert_every_param_has_grad(&memory, &grads), 4 + 5 + 8 + 2);
+        // Router (W_q, b_q, W_k), MoE keys + 4, selector (W_q, b_q, W_k, W_v, b_v, W_g, b_g),
+        // balance (W, b): the key projections have no bias.
+        assert_eq!(assert_every_param_has_grad(&memory, &grads), 3 + 5 + 7 + 2);
         // Every frame's embedding is still in some bank slot, so every one gets a gradient.
         for (frame, e) in written.iter().enumerate() {
             let g = e.grad(&grads).map(|g| g.abs().sum().into_scalar());

@@ -21,7 +21,11 @@ impl MemoryRouterConfig {
     pub fn init<B: Backend>(&self, device: &B::Device) -> MemoryRouter<B> {
         MemoryRouter {
             query: LinearConfig::new(self.d_model, self.d_model).init(device),
-            key: LinearConfig::new(self.d_model, self.d_model).init(device),
+            // A key bias adds the same score to every entry of a query, which neither top-K nor
+            // the softmax sees: it could never learn.
+            key: LinearConfig::new(self.d_model, self.d_model)
+                .with_bias(false)
+                .init(device),
             top_k: self.top_k,
         }
     }

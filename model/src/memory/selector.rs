@@ -20,7 +20,9 @@ impl GatedSelectorConfig {
         let d = self.d_model;
         GatedSelector {
             query: LinearConfig::new(d, d).init(device),
-            key: LinearConfig::new(d, d).init(device),
+            // No key bias: it would add the same score to every slot of a query, which the
+            // softmax cancels, so it could never learn.
+            key: LinearConfig::new(d, d).with_bias(false).init(device),
             value: LinearConfig::new(d, d).init(device),
             gate: LinearConfig::new(2 * d, d).init(device),
         }
