@@ -593,11 +593,13 @@ mod tests {
             (reference.s4, folded.s4),
             (reference.s5, folded.s5),
         ] {
-            // Relative as well as absolute: the inputs are random, and at activations of ~150
-            // the reordered f32 sums of the folded convolution differ by ~1e-4 (8e-7 relative).
+            // The folded convolution sums the same terms in another order, so its f32 error
+            // scales with the level's largest activation, not with each value: a small value
+            // left by cancelling terms of ~150 is off by ~1e-4 (7e-7 of the peak).
+            let scale = a.clone().abs().max().into_scalar() as f64;
             a.inner()
                 .into_data()
-                .assert_approx_eq::<f32>(&b.into_data(), Tolerance::rel_abs(1e-5, 1e-4));
+                .assert_approx_eq::<f32>(&b.into_data(), Tolerance::absolute(1e-5 * scale));
         }
     }
 
