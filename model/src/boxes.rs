@@ -46,7 +46,7 @@ mod tests {
         );
         let xyxy = cxcywh_to_xyxy(b.clone());
         xyxy.clone()
-            .slice([0..1])
+            .slice(0..1)
             .into_data()
             .assert_approx_eq::<f32>(
                 &TensorData::from([[0.4, 0.35, 0.6, 0.45]]),

@@ -134,7 +134,7 @@ impl OmniTrackConfig {
                 problems.push(format!("{name} d_model {value} ≠ d_model {d}"));
             }
         }
-        if self.projection_groups == 0 || d % self.projection_groups != 0 {
+        if self.projection_groups == 0 || !d.is_multiple_of(self.projection_groups) {
             problems.push(format!(
                 "d_model {d} is not divisible into {} groups",
                 self.projection_groups
@@ -178,6 +178,8 @@ impl<B: Backend> InputProjection<B> {
 }
 
 /// Where the learnable instances come from.
+// A network holds one, so the size of the larger variant costs nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Module, Debug)]
 pub enum LearnableSource<B: Backend> {
     /// Two-stage query selection from the encoder tokens.

@@ -161,7 +161,7 @@ where
         let mut last_val = self.elapsed();
         while !self.finished() {
             self.train_step(progress)?;
-            if self.state.step % self.config.checkpoint_every == 0 {
+            if self.state.step.is_multiple_of(self.config.checkpoint_every) {
                 self.save()?;
             }
             if self.elapsed() - last_val >= self.config.validate_every_minutes * 60.0

@@ -125,7 +125,7 @@ mod tests {
 
         let ga = (a * weight.clone()).sum().backward();
         let gb = (b * weight).sum().backward();
-        let grad = |t: &Tensor<B, 4>, g| t.grad(g).map(|t| Tensor::<B, 4>::from_inner(t));
+        let grad = |t: &Tensor<B, 4>, g| t.grad(g).map(Tensor::<B, 4>::from_inner);
         assert_close(grad(&x, &ga).unwrap(), grad(&x, &gb).unwrap());
         for (p, q) in [(&ours.gamma, &burns.gamma), (&ours.beta, &burns.beta)] {
             let ga = p.val().grad(&ga).unwrap();

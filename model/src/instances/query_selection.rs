@@ -151,24 +151,24 @@ mod tests {
         let expected = selection.token_anchors(&levels, &device);
         out.proposals
             .boxes
-            .slice([0..1])
+            .slice(0..1)
             .squeeze::<2>()
             .into_data()
             .assert_approx_eq::<f32>(&expected.clone().into_data(), Default::default());
-        let first = expected.slice([0..1]).into_data().to_vec::<f32>().unwrap();
+        let first = expected.slice(0..1).into_data().to_vec::<f32>().unwrap();
         assert_eq!(first, vec![0.125, 0.25, 0.5, 0.95]);
         // The selected tokens are the top-scored ones.
         let scores = out
             .proposals
             .logits
-            .slice([0..1])
+            .slice(0..1)
             .reshape([10])
             .into_data()
             .to_vec::<f32>()
             .unwrap();
         let picked = out
             .indices
-            .slice([0..1])
+            .slice(0..1)
             .reshape([5])
             .into_data()
             .to_vec::<i64>()
