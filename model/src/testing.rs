@@ -25,8 +25,8 @@ const SHIFT_INVARIANT: &str = "self_attention.key.bias";
 impl ModuleVisitor<TestAutodiff> for GradCheck<'_> {
     fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<TestAutodiff, D>>) {
         let value = param.val();
-        // Running statistics are visited too but never require gradients.
         let path = self.path.join(".");
+        // Running statistics are visited too but never require gradients.
         if !value.is_require_grad() || path.ends_with(SHIFT_INVARIANT) {
             return;
         }
