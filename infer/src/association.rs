@@ -96,6 +96,18 @@ impl TrackCue {
             motion,
         }
     }
+
+    /// The same cue with the prior and the last observation moved sideways by `dx` pixels.
+    pub fn shifted(self, dx: f64, width: f64) -> Self {
+        if dx == 0.0 {
+            return self;
+        }
+        Self {
+            prior: self.prior.shifted(dx).wrapped(width),
+            motion: self.motion.map(|((x, y), dir)| ((x + dx, y), dir)),
+            ..self
+        }
+    }
 }
 
 /// Overlap of the vertical extents over their union (HybridSORT's height modulation).

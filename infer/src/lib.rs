@@ -21,6 +21,7 @@ pub mod branch_controller;
 mod decision;
 pub mod decoder;
 pub mod e2e;
+pub mod ego_rotation;
 pub mod ensemble;
 pub mod error;
 pub mod kalman;

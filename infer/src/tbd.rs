@@ -2,6 +2,13 @@
 //! `D^L` alike, is a detection, associated with the tracklets by ByteTrack's two-stage rule on
 //! the hybrid distance of [`crate::association`], with the Kalman prediction as prior.
 //!
+//! 0. With `compensate_rotation` (off by default), every prior first moves sideways by the
+//!    camera's turn as [`estimate_rotation`] reads it off the confident FlexiTrack outputs: the
+//!    constant-velocity prediction cannot know that a robot started or stopped turning. On 16
+//!    test-split sequences of the synthetic generator with five times the camera motion it
+//!    raised this branch from 41.9 to 44.8 HOTA, at 5 frames/s from 41.9 to 45.6; at the
+//!    default motion it moved it by +0.3 ± 0.3 per sequence, and the ensemble by −0.2 ± 0.3
+//!    (README, "Faster turns and lower frame rates").
 //! 1. Detections: outputs scoring above `low_thresh`, duplicates (wrap-aware IoU ≥ the
 //!    duplicate threshold) suppressed by score, since a FlexiTrack output and a candidate often
 //!    fire on the same object. High: score > `high_thresh`; low: the rest.
@@ -19,7 +26,8 @@ use serde::{Deserialize, Serialize};
 use crate::association::{HybridWeights, TrackCue, assign_boxes, hybrid_cost, suppress_duplicates};
 use crate::decision::BranchDecision;
 use crate::decoder::{FrameOutputs, OutputRef};
-use crate::error::{InferError, Result, check_range};
+use crate::ego_rotation::estimate_rotation;
+use crate::error::{InferError, Result, check_at_least_one, check_range};
 use crate::tracklet::{TrackState, Tracklet};
 
 /// Thresholds and weights of the TBD branch.
@@ -40,6 +48,11 @@ pub struct TbdConfig {
     pub unconfirmed_iou_gate: f64,
     /// Weights of the hybrid distance.
     pub weights: HybridWeights,
+    /// Move every prior by the camera's turn, as [`estimate_rotation`] reads it off the
+    /// FlexiTrack outputs scoring above `high_thresh`, before associating.
+    pub compensate_rotation: bool,
+    /// Least number of such outputs for a turn to be read (at least 1).
+    pub rotation_min_tracks: usize,
 }
 
 impl Default for TbdConfig {
@@ -52,6 +65,8 @@ impl Default for TbdConfig {
             low_iou_gate: 0.5,
             unconfirmed_iou_gate: 0.3,
             weights: HybridWeights::default(),
+            compensate_rotation: false,
+            rotation_min_tracks: 3,
         }
     }
 }
@@ -77,6 +92,7 @@ impl TbdConfig {
                 reason: "must not exceed tbd.high_thresh",
             });
         }
+        check_at_least_one("tbd.rotation_min_tracks", self.rotation_min_tracks)?;
         self.weights.validate()
     }
 }
@@ -94,9 +110,20 @@ pub(crate) fn decide(
     let (high, low): (Vec<_>, Vec<_>) = detections
         .into_iter()
         .partition(|&r| outputs.output(r).score > config.high_thresh);
+    let turn = if config.compensate_rotation {
+        estimate_rotation(
+            tracklets,
+            outputs,
+            config.high_thresh,
+            config.rotation_min_tracks,
+            width,
+        )
+    } else {
+        0.0
+    };
     let cues: Vec<_> = tracklets
         .iter()
-        .map(|t| TrackCue::of(t, &config.weights, width))
+        .map(|t| TrackCue::of(t, &config.weights, width).shifted(turn, width))
         .collect();
     let with_state = |pred: fn(TrackState) -> bool| -> Vec<usize> {
         (0..tracklets.len())
@@ -267,6 +294,26 @@ mod tests {
         let low = FrameOutputs::new(vec![out(600.0, 0.05)], vec![out(103.0, 0.4)]);
         let d = decide(&tracks, &low, &TbdConfig::default(), 0.6, W).unwrap();
         assert_eq!(d.updates[0], None);
+    }
+
+    #[test]
+    fn a_camera_turn_is_matched_only_with_rotation_compensation() {
+        let tracks = [tracked(1, 100.0), tracked(2, 400.0), tracked(3, 980.0)];
+        // The robot turned: every object 30 px to the right (one across the seam), too far for
+        // the overlap gate (HMIoU 10/70) from a prior that expects no turn.
+        let outputs = FrameOutputs::new(
+            vec![out(130.0, 0.9), out(430.0, 0.9), out(10.0, 0.9)],
+            vec![],
+        );
+        let plain = decide(&tracks, &outputs, &TbdConfig::default(), 0.6, W).unwrap();
+        assert_eq!((plain.updates, plain.births.len()), (vec![None; 3], 3));
+        let config = TbdConfig {
+            compensate_rotation: true,
+            ..TbdConfig::default()
+        };
+        let turned = decide(&tracks, &outputs, &config, 0.6, W).unwrap();
+        let own: Vec<_> = (0..3).map(|i| Some(OutputRef::track(i))).collect();
+        assert_eq!((turned.updates, turned.births.len()), (own, 0));
     }
 
     #[test]
