@@ -2,7 +2,7 @@
 //!
 //! The paper favours E2E "when motion dynamics are stable and detection quality is high" and TBD
 //! "under target re-entry, partial occlusion, or appearance ambiguity", with the ensemble in
-//! between. In `auto` mode that is made concrete with four measurements of the scene:
+//! between. In `auto` mode that is made concrete with five measurements of the scene:
 //!
 //! - **mean track confidence** `m`: mean score of the FlexiTrack outputs of the tracked
 //!   (confirmed, not lost) tracklets — how well the track instances still find their targets;
@@ -10,20 +10,29 @@
 //!   wrap-aware IoU ≥ `crowding_iou` (0.3) — where identity by position gets ambiguous;
 //! - **new-object rate** `n`: candidates above τ_I that duplicate no FlexiTrack output above τ_U,
 //!   per tracked tracklet (at least one) — entries and re-entries;
-//! - **lost tracklets** `l`: confirmed tracklets waiting in the lost buffer.
+//! - **lost tracklets** `l`: confirmed tracklets waiting in the lost buffer;
+//! - **target motion** `v`: how far, in box widths, the confident FlexiTrack outputs (score above
+//!   `tbd.high_thresh`, at least `tbd.rotation_min_tracks` of them) strayed from their
+//!   tracklets' constant-velocity priors once the camera's turn is taken out (the median;
+//!   [`crate::ego_rotation`]) — how far the targets move unforeseen between frames.
 //!
 //! Rule, in order:
 //! 1. no tracked tracklet (sequence start, or every track lost) → **Ensemble**;
 //! 2. `m < degraded_confidence` (0.3) → **TBD**: the track instances have lost their targets and
 //!    association over all outputs with the motion model takes over;
-//! 3. `m ≥ stable_confidence` (0.6) and `c ≤ max_crowding` (0.2) and `n ≤ max_new_rate` (0.25)
+//! 3. the mean of `v` over the sequence's last `motion_frames` (15) measurements ≥ `fast_motion`
+//!    (0.1) → **TBD**, with every prior moved by the camera's turn (`compensate_rotation`): the
+//!    targets move too far between frames for the track instances, which keep their confidence
+//!    but swap or drift, while the motion model with the turn taken out still finds them;
+//! 4. `m ≥ stable_confidence` (0.6) and `c ≤ max_crowding` (0.2) and `n ≤ max_new_rate` (0.25)
 //!    and `l = 0` on this frame and the `stable_frames − 1` (4) frames before it → **E2E**: the
 //!    decoder's own identities are trusted;
-//! 4. otherwise → **Ensemble**: a tracklet is lost (re-entry, occlusion), targets crowd or arrive,
+//! 5. otherwise → **Ensemble**: a tracklet is lost (re-entry, occlusion), targets crowd or arrive,
 //!    so TBD's association may recover what E2E dropped.
 //!
-//! The streak keeps a scene that hovers at a threshold from sending single frames to E2E, and
-//! restarts with every sequence ([`BranchController::reset`]). In an E2E frame of `auto`, births
+//! The streak keeps a scene that hovers at a threshold from sending single frames to E2E; the
+//! motion window does the same for TBD. Both restart with every sequence
+//! ([`BranchController::reset`]). In an E2E frame of `auto`, births
 //! still need the ensemble's `e2e_birth_score` (see [`crate::ensemble`]).
 //!
 //! Since the ensemble takes E2E's output wherever both branches keep a tracklet, an E2E frame
@@ -39,8 +48,23 @@
 //! | E2E whenever `m ≥ 0.3` and `l = 0`, no streak (births at 0.7 too) | 58.11 (+0.88 ± 0.50) | 55.66 (−0.41 ± 0.38) |
 //! | `ensemble` | 57.30 | 56.08 |
 //!
-//! README ("Tracklet Management") has the test-split figures.
+//! Rule 3 answers what the README's sequences at 5 frames/s showed (three times the displacement
+//! between frames of the 15 the network was trained at): E2E alone made 2.6 times the identity
+//! switches of compensated TBD, and the ensemble, which takes E2E's outputs, fell 2.5 HOTA
+//! behind that TBD. Its threshold was chosen on training-split sequences as above,
+//! `synth-train-0040`…`0051` made at 5 frames/s and with five times the camera motion (`data
+//! synth --fps 5` or `--motion 5`; `auto` − `auto` without rule 3, HOTA per sequence):
+//!
+//! | `fast_motion` | 5 frames/s | five times the motion |
+//! |---|---|---|
+//! | 0.08 | +3.32 ± 0.94 (1336 of 1800 frames TBD) | −0.18 ± 0.48 (333) |
+//! | 0.10 (the default) | +2.79 ± 0.69 (1034) | +0.16 ± 0.42 (194) |
+//! | 0.12 | +2.09 ± 0.81 (673) | +0.48 ± 0.36 (100) |
+//!
+//! At the default motion and frame rate the rule sends no frame to TBD. README ("Tracklet
+//! Management") has the test-split figures.
 
+use std::collections::VecDeque;
 use std::fmt;
 use std::str::FromStr;
 
@@ -48,6 +72,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::association::wrap_iou;
 use crate::decoder::FrameOutputs;
+use crate::ego_rotation::target_motion;
 use crate::error::{InferError, Result, check_at_least_one, check_range};
 use crate::tracklet::{TrackState, Tracklet};
 
@@ -115,6 +140,9 @@ pub enum Branch {
     Ensemble,
 }
 
+/// Default of [`ControllerConfig::fast_motion`].
+const FAST_MOTION: f64 = 0.1;
+
 /// Thresholds of the `auto` rule.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -131,6 +159,15 @@ pub struct ControllerConfig {
     pub max_new_rate: Option<f64>,
     /// Consecutive stable frames, this one included, before E2E runs (at least 1).
     pub stable_frames: usize,
+    /// Mean target motion (box widths per frame, see [`SceneState::target_motion`]) at or
+    /// above which TBD runs; `None` never sends a scene to TBD for its motion.
+    pub fast_motion: Option<f64>,
+    /// Frames with a target-motion measurement that the mean is taken over (at least 1); TBD
+    /// runs for motion only once that many were measured in the sequence.
+    pub motion_frames: usize,
+    /// Whether the TBD frames of `auto` move the priors by the camera's turn, whatever
+    /// `tbd.compensate_rotation` says.
+    pub compensate_rotation: bool,
 }
 
 impl Default for ControllerConfig {
@@ -142,6 +179,9 @@ impl Default for ControllerConfig {
             max_crowding: 0.2,
             max_new_rate: Some(0.25),
             stable_frames: 5,
+            fast_motion: Some(FAST_MOTION),
+            motion_frames: 15,
+            compensate_rotation: true,
         }
     }
 }
@@ -167,6 +207,10 @@ impl ControllerConfig {
             check_range("controller.max_new_rate", rate, 0.0, f64::MAX)?;
         }
         check_at_least_one("controller.stable_frames", self.stable_frames)?;
+        if let Some(motion) = self.fast_motion {
+            check_range("controller.fast_motion", motion, 0.0, f64::MAX)?;
+        }
+        check_at_least_one("controller.motion_frames", self.motion_frames)?;
         if self.degraded_confidence > self.stable_confidence {
             return Err(InferError::InvalidConfig {
                 field: "controller.degraded_confidence",
@@ -189,6 +233,9 @@ pub struct SceneState {
     pub new_object_rate: f64,
     /// Tracklets in the lost buffer.
     pub lost_tracklets: usize,
+    /// Median stray, in box widths, of the confident FlexiTrack outputs from their priors once
+    /// the camera's turn is taken out ([`target_motion`]); `None` with too few of them.
+    pub target_motion: Option<f64>,
 }
 
 /// Thresholds of the E2E branch that the scene measurements reuse.
@@ -200,6 +247,10 @@ pub(crate) struct SceneThresholds {
     pub init: f64,
     /// Duplicate IoU.
     pub duplicate_iou: f64,
+    /// Least score of an output that counts as confident (TBD's high threshold).
+    pub confident: f64,
+    /// Least number of confident outputs the turn and the target motion are read from.
+    pub min_tracks: usize,
 }
 
 /// Chooses the branch per frame.
@@ -208,18 +259,25 @@ pub struct BranchController {
     config: ControllerConfig,
     /// Consecutive stable frames up to the last one chosen for.
     streak: usize,
+    /// The latest target-motion measurements of the sequence, at most `motion_frames`.
+    recent_motion: VecDeque<f64>,
 }
 
 impl BranchController {
     /// A controller with validated thresholds.
     pub fn new(config: ControllerConfig) -> Result<Self> {
         config.validate()?;
-        Ok(Self { config, streak: 0 })
+        Ok(Self {
+            config,
+            streak: 0,
+            recent_motion: VecDeque::with_capacity(config.motion_frames),
+        })
     }
 
-    /// Forgets the streak of stable frames: call between sequences.
+    /// Forgets the streak of stable frames and the motion measured: call between sequences.
     pub fn reset(&mut self) {
         self.streak = 0;
+        self.recent_motion.clear();
     }
 
     /// Its thresholds.
@@ -285,12 +343,14 @@ impl BranchController {
                 .iter()
                 .filter(|t| t.state() == TrackState::Lost)
                 .count(),
+            target_motion: target_motion(tracklets, outputs, th.confident, th.min_tracks, width),
         }
     }
 
     /// The branch the `auto` rule of this module picks for `scene`, the next frame of the
     /// sequence.
     pub fn choose(&mut self, scene: &SceneState) -> Branch {
+        let fast = self.fast_motion(scene.target_motion);
         let c = &self.config;
         let stable = scene.mean_track_confidence.is_some_and(|m| {
             m >= c.stable_confidence
@@ -302,39 +362,40 @@ impl BranchController {
         match scene.mean_track_confidence {
             None => Branch::Ensemble,
             Some(m) if m < c.degraded_confidence => Branch::Tbd,
+            Some(_) if fast => Branch::Tbd,
             Some(_) if self.streak >= c.stable_frames => Branch::E2e,
             Some(_) => Branch::Ensemble,
         }
+    }
+
+    /// Adds this frame's target motion to the window; whether the window is full and its mean
+    /// reaches `fast_motion`.
+    fn fast_motion(&mut self, motion: Option<f64>) -> bool {
+        let n = self.config.motion_frames;
+        if let Some(m) = motion {
+            if self.recent_motion.len() == n {
+                self.recent_motion.pop_front();
+            }
+            self.recent_motion.push_back(m);
+        }
+        let mean = self.recent_motion.iter().sum::<f64>() / n as f64;
+        self.recent_motion.len() == n && self.config.fast_motion.is_some_and(|f| mean >= f)
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use omnitrack_data::BBox;
-
     use super::*;
-    use crate::decoder::DecoderOutput;
-    use crate::kalman::KalmanConfig;
+    use crate::test_support::{W, out, tracked_at as tracks};
     use crate::tracklet::LifecycleConfig;
 
-    const W: f64 = 1000.0;
     const TH: SceneThresholds = SceneThresholds {
         update: 0.5,
         init: 0.5,
         duplicate_iou: 0.6,
+        confident: 0.6,
+        min_tracks: 3,
     };
-
-    fn out(x: f64, score: f64) -> DecoderOutput {
-        DecoderOutput::new(BBox::new(x, 100.0, 40.0, 100.0), score, vec![])
-    }
-
-    fn tracks(xs: &[f64]) -> Vec<Tracklet> {
-        let (k, l) = (KalmanConfig::default(), LifecycleConfig::default());
-        xs.iter()
-            .enumerate()
-            .map(|(i, &x)| Tracklet::birth(i as u64 + 1, &out(x, 0.9), 0, true, &k, &l))
-            .collect()
-    }
 
     /// A looser rule, the default of an earlier network: confidence alone makes a scene stable.
     const LOOSE: ControllerConfig = ControllerConfig {
@@ -344,6 +405,9 @@ mod tests {
         max_crowding: 1.0,
         max_new_rate: None,
         stable_frames: 1,
+        fast_motion: None,
+        motion_frames: 15,
+        compensate_rotation: true,
     };
 
     /// The per-frame rule of `config` alone, without its streak.
@@ -359,6 +423,17 @@ mod tests {
 
     fn choose(ts: &[Tracklet], outputs: &FrameOutputs) -> Branch {
         choose_with(ControllerConfig::default(), ts, outputs)
+    }
+
+    /// The branches `c` picks for consecutive frames over the same tracklets.
+    fn run(c: &mut BranchController, ts: &[Tracklet], frames: &[&FrameOutputs]) -> Vec<Branch> {
+        frames
+            .iter()
+            .map(|o| {
+                let scene = c.measure(ts, o, &TH, W);
+                c.choose(&scene)
+            })
+            .collect()
     }
 
     #[test]
@@ -431,30 +506,54 @@ mod tests {
             ..ControllerConfig::default()
         })
         .unwrap();
-        let run = |frames: &[&FrameOutputs], c: &mut BranchController| -> Vec<Branch> {
-            frames
-                .iter()
-                .map(|o| {
-                    let scene = c.measure(&ts, o, &TH, W);
-                    c.choose(&scene)
-                })
-                .collect()
-        };
         let (e, s) = (Branch::Ensemble, Branch::E2e);
         let got = run(
-            &[&stable, &stable, &stable, &stable, &unsure, &stable],
             &mut c,
+            &ts,
+            &[&stable, &stable, &stable, &stable, &unsure, &stable],
         );
         assert_eq!(got, vec![e, e, s, s, e, e]);
         // A new sequence starts its streak from zero.
-        run(&[&stable, &stable], &mut c);
+        run(&mut c, &ts, &[&stable, &stable]);
         c.reset();
-        assert_eq!(run(&[&stable, &stable], &mut c), vec![e, e]);
+        assert_eq!(run(&mut c, &ts, &[&stable, &stable]), vec![e, e]);
         let zero = ControllerConfig {
             stable_frames: 0,
             ..ControllerConfig::default()
         };
         assert!(BranchController::new(zero).is_err());
+    }
+
+    #[test]
+    fn fast_target_motion_sends_a_full_window_to_tbd() {
+        let ts = tracks(&[100.0, 400.0, 700.0]);
+        let still = FrameOutputs::new(
+            vec![out(100.0, 0.9), out(400.0, 0.9), out(700.0, 0.9)],
+            vec![],
+        );
+        // No turn (the median offset is 0); two of three targets strayed half a box width.
+        let fast = FrameOutputs::new(
+            vec![out(120.0, 0.9), out(400.0, 0.9), out(680.0, 0.9)],
+            vec![],
+        );
+        let config = ControllerConfig {
+            stable_frames: 1,
+            motion_frames: 3,
+            ..ControllerConfig::default()
+        };
+        let mut c = BranchController::new(config).unwrap();
+        let (s, t) = (Branch::E2e, Branch::Tbd);
+        // TBD once three frames were measured, until the mean (0.5, 1/3, 1/6, 0) drops below.
+        let frames = [&fast, &fast, &fast, &still, &still, &still];
+        assert_eq!(run(&mut c, &ts, &frames), vec![s, s, t, t, t, s]);
+        c.reset();
+        assert_eq!(run(&mut c, &ts, &[&fast, &fast]), vec![s, s]);
+        let off = ControllerConfig {
+            fast_motion: None,
+            ..config
+        };
+        let mut c = BranchController::new(off).unwrap();
+        assert_eq!(run(&mut c, &ts, &[&fast; 4]), vec![s; 4]);
     }
 
     #[test]

@@ -211,16 +211,8 @@ fn fuse_births(
 
 #[cfg(test)]
 mod tests {
-    use omnitrack_data::BBox;
-
     use super::*;
-    use crate::decoder::DecoderOutput;
-
-    const W: f64 = 1000.0;
-
-    fn out(x: f64, score: f64) -> DecoderOutput {
-        DecoderOutput::new(BBox::new(x, 100.0, 40.0, 100.0), score, vec![])
-    }
+    use crate::test_support::{W, out};
 
     fn decision(updates: Vec<Option<OutputRef>>, births: Vec<OutputRef>) -> BranchDecision {
         BranchDecision { updates, births }

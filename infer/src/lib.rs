@@ -30,6 +30,8 @@ pub mod pipeline;
 pub mod run_dir;
 mod spatial;
 pub mod tbd;
+#[cfg(test)]
+mod test_support;
 pub mod tracklet;
 pub mod tracklet_manager;
 pub mod visualize;

@@ -8,7 +8,8 @@
 //!    test-split sequences of the synthetic generator with five times the camera motion it
 //!    raised this branch from 41.9 to 44.8 HOTA, at 5 frames/s from 41.9 to 45.6; at the
 //!    default motion it moved it by +0.3 ± 0.3 per sequence, and the ensemble by −0.2 ± 0.3
-//!    (README, "Faster turns and lower frame rates").
+//!    (README, "Faster turns and lower frame rates"). The TBD frames of `auto` compensate
+//!    regardless (`controller.compensate_rotation`, see [`crate::branch_controller`]).
 //! 1. Detections: outputs scoring above `low_thresh`, duplicates (wrap-aware IoU ≥ the
 //!    duplicate threshold) suppressed by score, since a FlexiTrack output and a candidate often
 //!    fire on the same object. High: score > `high_thresh`; low: the rest.
@@ -242,29 +243,10 @@ impl Stage<'_> {
 
 #[cfg(test)]
 mod tests {
-    use omnitrack_data::BBox;
-
     use super::*;
-    use crate::decoder::DecoderOutput;
     use crate::kalman::KalmanConfig;
+    use crate::test_support::{W, out, tracked, tracked_at};
     use crate::tracklet::LifecycleConfig;
-
-    const W: f64 = 1000.0;
-
-    fn out(x: f64, score: f64) -> DecoderOutput {
-        DecoderOutput::new(BBox::new(x, 100.0, 40.0, 100.0), score, vec![])
-    }
-
-    fn tracked(id: u64, x: f64) -> Tracklet {
-        Tracklet::birth(
-            id,
-            &out(x, 0.9),
-            0,
-            true,
-            &KalmanConfig::default(),
-            &LifecycleConfig::default(),
-        )
-    }
 
     #[test]
     fn duplicates_between_track_outputs_and_candidates_count_once() {
@@ -298,7 +280,7 @@ mod tests {
 
     #[test]
     fn a_camera_turn_is_matched_only_with_rotation_compensation() {
-        let tracks = [tracked(1, 100.0), tracked(2, 400.0), tracked(3, 980.0)];
+        let tracks = tracked_at(&[100.0, 400.0, 980.0]);
         // The robot turned: every object 30 px to the right (one across the seam), too far for
         // the overlap gate (HMIoU 10/70) from a prior that expects no turn.
         let outputs = FrameOutputs::new(

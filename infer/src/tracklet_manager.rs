@@ -258,6 +258,8 @@ impl TrackletManager {
             update: self.config.e2e.update_thresh,
             init: self.config.e2e.init_thresh,
             duplicate_iou: self.config.duplicate_iou,
+            confident: self.config.tbd.high_thresh,
+            min_tracks: self.config.tbd.rotation_min_tracks,
         };
         self.controller
             .measure(&self.tracklets, outputs, &th, self.width)
@@ -273,12 +275,23 @@ impl TrackletManager {
                     _ => d,
                 })
             }
-            Branch::Tbd => tbd::decide(&self.tracklets, outputs, &c.tbd, dup, w),
+            Branch::Tbd => tbd::decide(&self.tracklets, outputs, &self.tbd_config(), dup, w),
             Branch::Ensemble => {
                 let a = e2e::decide(&self.tracklets, outputs, &c.e2e, dup, w)?;
                 let b = tbd::decide(&self.tracklets, outputs, &c.tbd, dup, w)?;
                 Ok(ensemble::fuse(&a, &b, outputs, &c.ensemble, dup, w))
             }
+        }
+    }
+
+    /// TBD's configuration for this mode: `auto` turns the rotation compensation on when its
+    /// controller says so.
+    fn tbd_config(&self) -> TbdConfig {
+        let c = &self.config;
+        TbdConfig {
+            compensate_rotation: c.tbd.compensate_rotation
+                || (self.mode == Mode::Auto && c.controller.compensate_rotation),
+            ..c.tbd
         }
     }
 
@@ -359,12 +372,7 @@ mod tests {
     use super::*;
     use crate::decoder::DecoderOutput;
     use crate::ensemble::Preference;
-
-    const W: f64 = 1000.0;
-
-    fn obj(x: f64, score: f64) -> DecoderOutput {
-        DecoderOutput::new(BBox::new(x, 100.0, 40.0, 100.0), score, vec![])
-    }
+    use crate::test_support::{W, out as obj};
 
     fn emb(x: f64, score: f64, e: [f32; 2]) -> DecoderOutput {
         DecoderOutput {
@@ -699,6 +707,30 @@ mod tests {
                 .scene
                 .is_none()
         );
+    }
+
+    #[test]
+    fn the_tbd_frames_of_auto_follow_the_camera_turn() {
+        // Every frame with target motion goes to TBD; the robot turns 30 px, too far for the
+        // overlap gates of priors that expect no turn (see `tbd.rs`).
+        let ids_after_turn = |mode, compensate| {
+            let mut config = ManagerConfig::default();
+            config.controller.fast_motion = Some(0.0);
+            config.controller.motion_frames = 1;
+            config.controller.compensate_rotation = compensate;
+            let mut m = TrackletManager::new(config, mode, W).unwrap();
+            let first = vec![obj(100.0, 0.9), obj(400.0, 0.9), obj(980.0, 0.9)];
+            step(&mut m, vec![], first);
+            let turned = vec![obj(130.0, 0.9), obj(430.0, 0.9), obj(10.0, 0.9)];
+            let r = step(&mut m, turned, vec![]);
+            (r.branch, ids(&r))
+        };
+        assert_eq!(
+            ids_after_turn(Mode::Auto, true),
+            (Branch::Tbd, vec![1, 2, 3])
+        );
+        assert_eq!(ids_after_turn(Mode::Auto, false), (Branch::Tbd, vec![]));
+        assert_eq!(ids_after_turn(Mode::Tbd, true), (Branch::Tbd, vec![]));
     }
 
     #[test]
