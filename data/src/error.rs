@@ -9,12 +9,13 @@ pub type Result<T> = std::result::Result<T, DataError>;
 #[derive(Debug, thiserror::Error)]
 pub enum DataError {
     /// The file could not be opened, read or written.
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {error}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
-        /// The operating system's error.
-        source: std::io::Error,
+        /// The operating system's error, already part of the message (so not a `source()`,
+        /// which `{:#}` would print a second time).
+        error: std::io::Error,
     },
     /// A line of a text file is malformed.
     #[error("{}:{line}: {message}", path.display())]
@@ -38,10 +39,10 @@ pub enum DataError {
 
 impl DataError {
     /// An I/O error on `path`.
-    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+    pub fn io(path: impl Into<PathBuf>, error: std::io::Error) -> Self {
         Self::Io {
             path: path.into(),
-            source,
+            error,
         }
     }
 
@@ -60,5 +61,18 @@ impl DataError {
             path: path.into(),
             message: message.into(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_cause_of_a_file_error_is_printed_once() {
+        let cause = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
+        let err = anyhow::Error::new(DataError::io("gt/gt.txt", cause));
+        // `{:#}` is how the binaries print: the message and every `source()` after it.
+        assert_eq!(format!("{err:#}"), "gt/gt.txt: no such file");
     }
 }

@@ -81,8 +81,9 @@ struct SynthArgs {
     /// Output folder (created if missing); one sub-folder per sequence.
     #[arg(long)]
     out: PathBuf,
-    /// Number of sequences.
-    #[arg(long, default_value_t = DEFAULT_TRAIN_SEQUENCES)]
+    /// Number of sequences (at least 1).
+    #[arg(long, default_value_t = DEFAULT_TRAIN_SEQUENCES,
+          value_parser = clap::value_parser!(u32).range(1..))]
     sequences: u32,
     /// Frames per sequence.
     #[arg(long, default_value_t = SynthConfig::default().frames)]

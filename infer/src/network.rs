@@ -18,6 +18,7 @@ use omnitrack_model::host;
 use omnitrack_model::instances::TrackQueries;
 use omnitrack_model::omnitrack::{FrameInput, FrameOutput, OmniTrack, OmniTrackConfig};
 use omnitrack_model::ops::TrackerBackend;
+use omnitrack_model::record_layout::check_record_fits;
 use serde::Deserialize;
 
 use crate::decoder::{DecoderOutput, FrameOutputs};
@@ -238,15 +239,16 @@ pub fn load_tracker<B: TrackerBackend>(
         serde_json::from_str(&text).map_err(|e| fail(&state_path, e.to_string()))?;
     let model_path = checkpoint.join("model.mpk");
     let bytes = fs::read(&model_path).map_err(|e| fail(&model_path, e.to_string()))?;
-    let record = NamedMpkBytesRecorder::<FullPrecisionSettings>::default()
-        .load(bytes, device)
-        .map_err(|e| fail(&model_path, e.to_string()))?;
     let model = state
         .config
         .model
         .init::<B>(device)
-        .map_err(|e| fail(&state_path, e.to_string()))?
-        .load_record(record);
+        .map_err(|e| fail(&state_path, e.to_string()))?;
+    check_record_fits(&model, &bytes).map_err(|e| fail(&model_path, e.to_string()))?;
+    let record = NamedMpkBytesRecorder::<FullPrecisionSettings>::default()
+        .load(bytes, device)
+        .map_err(|e| fail(&model_path, e.to_string()))?;
+    let model = model.load_record(record);
     Ok(NetworkTracker::new(
         model,
         state.config.extend_fraction,
@@ -285,6 +287,52 @@ mod tests {
             assert_eq!((o.bbox, o.score, o.embedding.len()), (anchor, 0.0, d));
         }
         assert!(!out.candidates.is_empty());
+    }
+
+    /// A checkpoint folder whose `state.json` describes `described` and whose `model.mpk` holds
+    /// a network of `saved`.
+    fn checkpoint(dir: &Path, described: &OmniTrackConfig, saved: &OmniTrackConfig) {
+        let state = serde_json::json!({
+            "config": {"model": described, "extend_fraction": 0.1}
+        });
+        fs::write(dir.join("state.json"), state.to_string()).unwrap();
+        let model = saved.init::<NdArray<f32>>(&Default::default()).unwrap();
+        let bytes = NamedMpkBytesRecorder::<FullPrecisionSettings>::default()
+            .record(model.into_record(), ())
+            .unwrap();
+        fs::write(dir.join("model.mpk"), bytes).unwrap();
+    }
+
+    #[test]
+    fn a_network_record_that_does_not_fit_its_configuration_is_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let tiny = Preset::Tiny.config();
+        checkpoint(dir.path(), &tiny, &tiny);
+        assert!(load_tracker::<NdArray<f32>>(dir.path(), &Default::default()).is_ok());
+        // One decoder layer more: Burn's own loading would panic on the list length.
+        let mut deeper = tiny.clone();
+        deeper.decoder.layers += 1;
+        // Another class count: the head's tensors change shape.
+        let mut classes = tiny.clone();
+        classes.num_classes += 1;
+        classes.decoder.num_classes += 1;
+        classes.denoising.num_classes += 1;
+        for saved in [deeper, classes] {
+            checkpoint(dir.path(), &tiny, &saved);
+            let Err(err) = load_tracker::<NdArray<f32>>(dir.path(), &Default::default()) else {
+                panic!("a record of another network was loaded");
+            };
+            let msg = err.to_string();
+            assert!(
+                msg.contains("model.mpk") && msg.contains("does not fit"),
+                "{msg}"
+            );
+        }
+        fs::write(dir.path().join("model.mpk"), b"not a record").unwrap();
+        let Err(err) = load_tracker::<NdArray<f32>>(dir.path(), &Default::default()) else {
+            panic!("garbage was loaded");
+        };
+        assert!(err.to_string().contains("not a network record"), "{err}");
     }
 
     #[test]

@@ -16,6 +16,7 @@ use burn::module::{AutodiffModule, Module};
 use burn::optim::Optimizer;
 use burn::record::{FullPrecisionSettings, NamedMpkBytesRecorder, Record, Recorder};
 use burn::tensor::backend::AutodiffBackend;
+use omnitrack_model::record_layout::check_record_fits;
 use serde::{Deserialize, Serialize};
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -129,7 +130,7 @@ fn write_state(dir: &Path, state: &TrainState) -> Result<()> {
     let state_path = dir.join(STATE_FILE);
     let json = serde_json::to_vec_pretty(state).map_err(|e| TrainError::Json {
         path: state_path.clone(),
-        source: e,
+        error: e,
     })?;
     write_synced(&state_path, &json)?;
     sync_dir(dir)
@@ -155,9 +156,11 @@ fn commit(run_dir: &Path, tmp: &Path, name: &str, prev: &str) -> Result<PathBuf>
 }
 
 /// Reads the checkpoint of `run_dir`: `checkpoint/`, or `checkpoint.prev/` when a save was
-/// interrupted between its renames. A leftover `checkpoint.tmp/` is ignored.
+/// interrupted between its renames. A leftover `checkpoint.tmp/` is ignored. The model record
+/// must fit `model`, the freshly initialised network it will be loaded into.
 pub fn load<B, M, O>(
     run_dir: &Path,
+    model: &M,
     device: &B::Device,
 ) -> Result<LoadedCheckpoint<<M as Module<B>>::Record, O::Record>>
 where
@@ -172,22 +175,21 @@ where
         .ok_or_else(|| TrainError::NoCheckpoint(run_dir.to_path_buf()))?;
     let state = read_state(&dir.join(STATE_FILE))?;
     Ok(LoadedCheckpoint {
-        model: read_record::<B, _>(&dir.join(MODEL_FILE), device)?,
+        model: read_network::<B, _>(&dir.join(MODEL_FILE), model, device)?,
         optimizer: read_record::<B, _>(&dir.join(OPTIMIZER_FILE), device)?,
         state,
         dir,
     })
 }
 
-/// Reads the network of a checkpoint folder (`state.json` with `model.mpk` beside it) and its
-/// state, for a run that starts from it; the optimizer state, if any, is not read.
-pub fn load_network<B, M>(dir: &Path, device: &B::Device) -> Result<(M::Record, TrainState)>
+/// Reads the network record of a checkpoint folder (`model.mpk` beside its `state.json`), for
+/// a run that starts from it; it must fit `model`. The optimizer state, if any, is not read.
+pub fn load_network<B, M>(dir: &Path, model: &M, device: &B::Device) -> Result<M::Record>
 where
     B: AutodiffBackend,
     M: Module<B>,
 {
-    let state = read_state(&dir.join(STATE_FILE))?;
-    Ok((read_record::<B, _>(&dir.join(MODEL_FILE), device)?, state))
+    read_network::<B, _>(&dir.join(MODEL_FILE), model, device)
 }
 
 /// Reads and parses a `state.json`.
@@ -195,7 +197,7 @@ pub fn read_state(path: &Path) -> Result<TrainState> {
     let bytes = fs::read(path).map_err(|e| TrainError::io(path, e))?;
     serde_json::from_slice(&bytes).map_err(|e| TrainError::Json {
         path: path.to_path_buf(),
-        source: e,
+        error: e,
     })
 }
 
@@ -208,8 +210,31 @@ fn write_record<B: AutodiffBackend, R: Record<B>>(path: &Path, record: R) -> Res
     write_synced(path, &bytes)
 }
 
+/// Reads a network record after checking that it fits `model` (Burn's loading would panic on
+/// a list of another length).
+fn read_network<B: AutodiffBackend, M: Module<B>>(
+    path: &Path,
+    model: &M,
+    device: &B::Device,
+) -> Result<M::Record> {
+    let bytes = fs::read(path).map_err(|e| TrainError::io(path, e))?;
+    check_record_fits(model, &bytes).map_err(|e| TrainError::Record {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    decode_record::<B, _>(path, bytes, device)
+}
+
 fn read_record<B: AutodiffBackend, R: Record<B>>(path: &Path, device: &B::Device) -> Result<R> {
     let bytes = fs::read(path).map_err(|e| TrainError::io(path, e))?;
+    decode_record::<B, _>(path, bytes, device)
+}
+
+fn decode_record<B: AutodiffBackend, R: Record<B>>(
+    path: &Path,
+    bytes: Vec<u8>,
+    device: &B::Device,
+) -> Result<R> {
     Recorder::<B>::load(&Bytes::default(), bytes, device).map_err(|e| TrainError::Record {
         path: path.to_path_buf(),
         message: e.to_string(),
@@ -308,7 +333,8 @@ mod tests {
         assert!(!run.path().join(PREV_DIR).exists());
         assert!(!run.path().join(TMP_DIR).exists());
 
-        let loaded = load::<B, Linear<B>, Opt>(run.path(), &device).unwrap();
+        let shape = LinearConfig::new(3, 2).init::<B>(&device);
+        let loaded = load::<B, Linear<B>, Opt>(run.path(), &shape, &device).unwrap();
         assert_eq!(loaded.state, state(3));
         let fresh = LinearConfig::new(3, 2)
             .init::<B>(&device)
@@ -356,7 +382,27 @@ mod tests {
     }
 
     fn load_state(run: &Path) -> Result<TrainState> {
-        load::<B, Linear<B>, Opt>(run, &Default::default()).map(|c| c.state)
+        let device = Default::default();
+        let shape = LinearConfig::new(3, 2).init::<B>(&device);
+        load::<B, Linear<B>, Opt>(run, &shape, &device).map(|c| c.state)
+    }
+
+    #[test]
+    fn a_model_record_of_another_network_is_refused_naming_the_file() {
+        let run = saved_run();
+        let device = Default::default();
+        let wider = LinearConfig::new(3, 4).init::<B>(&device);
+        let Err(err) = load::<B, Linear<B>, Opt>(run.path(), &wider, &device) else {
+            panic!("a record of another network was loaded");
+        };
+        let msg = err.to_string();
+        assert!(matches!(err, TrainError::Record { .. }), "{msg}");
+        assert!(
+            msg.contains(MODEL_FILE) && msg.contains("shape is [2] where the network has [4]"),
+            "{msg}"
+        );
+        let dir = run.path().join(CHECKPOINT_DIR);
+        assert!(load_network::<B, _>(&dir, &wider, &device).is_err());
     }
 
     #[test]

@@ -28,12 +28,13 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
     /// Reading, writing, renaming or syncing a file or directory failed.
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {error}", path.display())]
     Io {
         /// The file or directory concerned.
         path: PathBuf,
-        /// The underlying error.
-        source: std::io::Error,
+        /// The underlying error, already part of the message (so not a `source()`, which
+        /// `{:#}` would print a second time).
+        error: std::io::Error,
     },
     /// A Burn record (model or optimizer state) could not be encoded or decoded.
     #[error("{}: {message}", path.display())]
@@ -44,12 +45,12 @@ pub enum TrainError {
         message: String,
     },
     /// A JSON file could not be parsed or written.
-    #[error("{}: invalid JSON: {source}", path.display())]
+    #[error("{}: invalid JSON: {error}", path.display())]
     Json {
         /// The JSON file.
         path: PathBuf,
-        /// The parser's error, with line and column.
-        source: serde_json::Error,
+        /// The parser's error, with line and column; part of the message, as above.
+        error: serde_json::Error,
     },
     /// A CSV log is malformed.
     #[error("{}:{line}: {message}", path.display())]
@@ -112,10 +113,23 @@ pub type Result<T> = std::result::Result<T, TrainError>;
 
 impl TrainError {
     /// Wraps an I/O error together with the path it concerns.
-    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+    pub fn io(path: impl Into<PathBuf>, error: std::io::Error) -> Self {
         TrainError::Io {
             path: path.into(),
-            source,
+            error,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_cause_of_a_file_error_is_printed_once() {
+        let cause = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
+        let err = anyhow::Error::new(TrainError::io("run/train.csv", cause));
+        // `{:#}` is how the binary prints: the message and every `source()` after it.
+        assert_eq!(format!("{err:#}"), "run/train.csv: no such file");
     }
 }

@@ -108,12 +108,14 @@ where
         let mut optim = config.optim.init::<B>();
         let mut state = fresh_state(&config)?;
         if resume {
-            let loaded = checkpoint::load::<B, OmniTrack<B>, TrainOptimizer<B>>(run_dir, &device)?;
+            let loaded =
+                checkpoint::load::<B, OmniTrack<B>, TrainOptimizer<B>>(run_dir, &model, &device)?;
             model = model.load_record(loaded.model);
             optim = optim.load_record(loaded.optimizer);
             state = loaded.state;
         } else if let Some(init) = &config.init {
-            model = model.load_record(init_network::<B>(&config, init, &device)?);
+            let record = init_network::<B>(&config, init, &model, &device)?;
+            model = model.load_record(record);
         }
         // After the checks above, so that a refused start leaves no empty run folder.
         std::fs::create_dir_all(run_dir).map_err(|e| TrainError::io(run_dir, e))?;
@@ -382,13 +384,15 @@ fn fresh_state(config: &TrainConfig) -> Result<TrainState> {
     })
 }
 
-/// The network of the checkpoint folder `init`, which must have the run's architecture.
+/// The network of the checkpoint folder `init`, which must have the run's architecture (that
+/// of `model`, freshly initialised).
 fn init_network<B: AutodiffBackend + TrackerBackend>(
     config: &TrainConfig,
     init: &Path,
+    model: &OmniTrack<B>,
     device: &B::Device,
 ) -> Result<<OmniTrack<B> as Module<B>>::Record> {
-    let (record, source) = checkpoint::load_network::<B, OmniTrack<B>>(init, device)?;
+    let source = checkpoint::read_state(&init.join(checkpoint::STATE_FILE))?;
     let theirs = source.config.get("model").cloned().unwrap_or_default();
     let theirs: OmniTrackConfig = serde_json::from_value(theirs).map_err(|e| {
         TrainError::InvalidInput(format!(
@@ -408,7 +412,7 @@ fn init_network<B: AutodiffBackend + TrackerBackend>(
             config.preset,
         )));
     }
-    Ok(record)
+    checkpoint::load_network::<B, OmniTrack<B>>(init, model, device)
 }
 
 fn sampler_position(state: &TrainState) -> u64 {

@@ -49,10 +49,8 @@ pub fn trained(config: &TrainConfig, dir: &Path) -> OmniTrack<B> {
         .unwrap()
         .run(&mut Silent)
         .unwrap();
-    let loaded = checkpoint::load::<B, OmniTrack<B>, TrainOptimizer<B>>(dir, &device).unwrap();
-    config
-        .model
-        .init::<B>(&device)
-        .unwrap()
-        .load_record(loaded.model)
+    let model = config.model.init::<B>(&device).unwrap();
+    let loaded =
+        checkpoint::load::<B, OmniTrack<B>, TrainOptimizer<B>>(dir, &model, &device).unwrap();
+    model.load_record(loaded.model)
 }

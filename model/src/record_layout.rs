@@ -1,0 +1,265 @@
+//! Checks that a saved network record fits a network before it is loaded.
+//!
+//! Burn's `Module::load_record` asserts that every list of sub-modules has the record's length
+//! (a panic) and takes tensors of any shape (a panic, or wrong numbers, at the first forward).
+//! A `model.mpk` that does not belong to its `state.json` (files of two checkpoints mixed, a
+//! record written by another version of this code) would take either path. So the record is
+//! compared with one written from the freshly initialised network first: the same fields,
+//! lists of the same lengths and tensors of the same shapes. Values, parameter ids and the
+//! metadata are not compared.
+
+use std::collections::BTreeMap;
+use std::fmt;
+
+use burn::module::Module;
+use burn::record::{FullPrecisionSettings, NamedMpkBytesRecorder, Recorder};
+use burn::tensor::backend::Backend;
+use serde::de::{Deserialize, Deserializer, MapAccess, SeqAccess, Visitor};
+
+/// Why a record does not fit a network.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum RecordLayoutError {
+    /// The bytes are not a named MessagePack record.
+    #[error("not a network record: {0}")]
+    Unreadable(String),
+    /// The record is readable but belongs to another network.
+    #[error("the record does not fit the network of its configuration: {0}")]
+    Mismatch(String),
+}
+
+/// Checks that `bytes`, a record written by [`NamedMpkBytesRecorder`] at full precision, has
+/// the fields, list lengths and tensor shapes of `module`'s record.
+pub fn check_record_fits<B: Backend, M: Module<B>>(
+    module: &M,
+    bytes: &[u8],
+) -> Result<(), RecordLayoutError> {
+    let expected = NamedMpkBytesRecorder::<FullPrecisionSettings>::default()
+        .record(module.clone().into_record(), ())
+        .map_err(|e| RecordLayoutError::Unreadable(format!("{e}")))?;
+    let expected = item_of(&expected)?;
+    let found = item_of(bytes)?;
+    compare(&expected, &found, "item").map_err(RecordLayoutError::Mismatch)
+}
+
+/// The record's content, without the metadata that names the Burn version and settings.
+fn item_of(bytes: &[u8]) -> Result<Layout, RecordLayoutError> {
+    let unreadable = |what: String| RecordLayoutError::Unreadable(what);
+    match rmp_serde::from_slice::<Layout>(bytes).map_err(|e| unreadable(e.to_string()))? {
+        Layout::Map(mut fields) => fields
+            .remove("item")
+            .ok_or_else(|| unreadable("it has no `item` field".into())),
+        _ => Err(unreadable("it is not a map of fields".into())),
+    }
+}
+
+/// The shape of a decoded record: what is compared, with every other value collapsed.
+#[derive(Debug, Clone, PartialEq)]
+enum Layout {
+    Map(BTreeMap<String, Layout>),
+    List(Vec<Layout>),
+    Integer(i128),
+    Other,
+}
+
+impl fmt::Display for Layout {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Map(fields) => write!(f, "a group of {} fields", fields.len()),
+            Self::List(items) => write!(f, "a list of {}", items.len()),
+            Self::Integer(v) => write!(f, "{v}"),
+            Self::Other => f.write_str("a value"),
+        }
+    }
+}
+
+/// The first difference between the record a network writes (`expected`) and `found`, at
+/// `path` (fields joined by dots, list entries by their index).
+fn compare(expected: &Layout, found: &Layout, path: &str) -> Result<(), String> {
+    match (expected, found) {
+        (Layout::Map(e), Layout::Map(f)) => {
+            if let Some(key) = e.keys().find(|k| !f.contains_key(*k)) {
+                return Err(format!("{path}.{key} is missing"));
+            }
+            if let Some(key) = f.keys().find(|k| !e.contains_key(*k)) {
+                return Err(format!("{path}.{key} is not part of the network"));
+            }
+            e.iter()
+                .try_for_each(|(k, v)| compare(v, &f[k], &format!("{path}.{k}")))
+        }
+        (Layout::List(e), Layout::List(f)) if path.ends_with(".shape") => {
+            if e == f {
+                Ok(())
+            } else {
+                Err(format!(
+                    "{path} is {} where the network has {}",
+                    dims(f),
+                    dims(e)
+                ))
+            }
+        }
+        (Layout::List(e), Layout::List(f)) => {
+            if e.len() != f.len() {
+                return Err(format!(
+                    "{path} has {} entries where the network has {}",
+                    f.len(),
+                    e.len()
+                ));
+            }
+            e.iter()
+                .zip(f)
+                .enumerate()
+                .try_for_each(|(i, (e, f))| compare(e, f, &format!("{path}.{i}")))
+        }
+        (Layout::Map(_) | Layout::List(_), _) | (_, Layout::Map(_) | Layout::List(_)) => Err(
+            format!("{path} is {found} where the network has {expected}"),
+        ),
+        _ => Ok(()),
+    }
+}
+
+fn dims(items: &[Layout]) -> String {
+    let dims: Vec<String> = items.iter().map(Layout::to_string).collect();
+    format!("[{}]", dims.join(", "))
+}
+
+impl<'de> Deserialize<'de> for Layout {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        deserializer.deserialize_any(LayoutVisitor)
+    }
+}
+
+struct LayoutVisitor;
+
+impl<'de> Visitor<'de> for LayoutVisitor {
+    type Value = Layout;
+
+    fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("a record value")
+    }
+
+    fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Layout, A::Error> {
+        let mut fields = BTreeMap::new();
+        while let Some((key, value)) = map.next_entry::<String, Layout>()? {
+            fields.insert(key, value);
+        }
+        Ok(Layout::Map(fields))
+    }
+
+    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Layout, A::Error> {
+        let mut items = Vec::new();
+        while let Some(item) = seq.next_element::<Layout>()? {
+            items.push(item);
+        }
+        Ok(Layout::List(items))
+    }
+
+    fn visit_u64<E>(self, v: u64) -> Result<Layout, E> {
+        Ok(Layout::Integer(i128::from(v)))
+    }
+
+    fn visit_i64<E>(self, v: i64) -> Result<Layout, E> {
+        Ok(Layout::Integer(i128::from(v)))
+    }
+
+    fn visit_some<D: Deserializer<'de>>(self, deserializer: D) -> Result<Layout, D::Error> {
+        Layout::deserialize(deserializer)
+    }
+
+    fn visit_newtype_struct<D: Deserializer<'de>>(self, d: D) -> Result<Layout, D::Error> {
+        Layout::deserialize(d)
+    }
+
+    fn visit_bool<E>(self, _: bool) -> Result<Layout, E> {
+        Ok(Layout::Other)
+    }
+
+    fn visit_f64<E>(self, _: f64) -> Result<Layout, E> {
+        Ok(Layout::Other)
+    }
+
+    fn visit_str<E>(self, _: &str) -> Result<Layout, E> {
+        Ok(Layout::Other)
+    }
+
+    fn visit_bytes<E>(self, _: &[u8]) -> Result<Layout, E> {
+        Ok(Layout::Other)
+    }
+
+    fn visit_none<E>(self) -> Result<Layout, E> {
+        Ok(Layout::Other)
+    }
+
+    fn visit_unit<E>(self) -> Result<Layout, E> {
+        Ok(Layout::Other)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::backend::NdArray;
+    use burn::nn::{Linear, LinearConfig};
+
+    type B = NdArray;
+
+    #[derive(Module, Debug)]
+    struct Net<B: Backend> {
+        layers: Vec<Linear<B>>,
+    }
+
+    fn net(widths: &[usize]) -> Net<B> {
+        let device = Default::default();
+        Net {
+            layers: widths
+                .windows(2)
+                .map(|w| LinearConfig::new(w[0], w[1]).init(&device))
+                .collect(),
+        }
+    }
+
+    fn bytes(n: &Net<B>) -> Vec<u8> {
+        NamedMpkBytesRecorder::<FullPrecisionSettings>::default()
+            .record(n.clone().into_record(), ())
+            .unwrap()
+    }
+
+    #[test]
+    fn a_record_of_the_same_layout_fits_whatever_its_values() {
+        assert_eq!(
+            check_record_fits(&net(&[3, 4, 2]), &bytes(&net(&[3, 4, 2]))),
+            Ok(())
+        );
+    }
+
+    #[test]
+    fn a_list_of_another_length_is_named() {
+        let err = check_record_fits(&net(&[3, 4]), &bytes(&net(&[3, 4, 2]))).unwrap_err();
+        assert_eq!(
+            err,
+            RecordLayoutError::Mismatch("item.layers has 2 entries where the network has 1".into())
+        );
+    }
+
+    #[test]
+    fn a_tensor_of_another_shape_is_named() {
+        let err = check_record_fits(&net(&[3, 4, 2]), &bytes(&net(&[3, 5, 2]))).unwrap_err();
+        assert_eq!(
+            err,
+            RecordLayoutError::Mismatch(
+                "item.layers.0.bias.param.shape is [5] where the network has [4]".into()
+            )
+        );
+    }
+
+    #[test]
+    fn bytes_that_are_no_record_are_unreadable() {
+        let err = check_record_fits(&net(&[3, 4]), &[0xc1, 0x00, 0x17]).unwrap_err();
+        assert!(matches!(err, RecordLayoutError::Unreadable(_)), "{err}");
+        let truncated = bytes(&net(&[3, 4]));
+        let err = check_record_fits(&net(&[3, 4]), &truncated[..truncated.len() / 2]);
+        assert!(
+            matches!(err, Err(RecordLayoutError::Unreadable(_))),
+            "{err:?}"
+        );
+    }
+}
