@@ -94,6 +94,10 @@ pub struct TrainConfig {
     /// initialisation from `seed`.
     #[serde(default)]
     pub init: Option<PathBuf>,
+    /// Leave out training clips with a frame that cannot be read (counted in the run's
+    /// summary) instead of stopping the run.
+    #[serde(default)]
+    pub skip_bad_frames: bool,
 }
 
 /// Runs saved before the field existed are recalibrated like new ones.
@@ -141,6 +145,7 @@ impl TrainConfig {
             },
             workers: 2,
             bn_calibration_frames: default_calibration_frames(),
+            skip_bad_frames: false,
             init: None,
         }
     }
@@ -162,6 +167,7 @@ impl TrainConfig {
             },
             seed: self.seed,
             workers: self.workers,
+            skip_bad_frames: self.skip_bad_frames,
             ..ClipConfig::small()
         }
     }

@@ -98,6 +98,21 @@ pub enum TrainError {
         /// The run folder.
         run_dir: PathBuf,
     },
+    /// A training clip's frame cannot be read; the run stopped with a checkpoint at `step`.
+    #[error(
+        "{error}; the run stopped with a checkpoint at step {step}: replace the file and \
+         continue with `--resume --out {run}`, or leave such clips out with `--resume --out \
+         {run} --skip-bad-frames`",
+        run = run_dir.display()
+    )]
+    UnreadableFrame {
+        /// What the clip loader reported, naming the file.
+        error: omnitrack_data::DataError,
+        /// The steps done (and saved).
+        step: u64,
+        /// The run folder.
+        run_dir: PathBuf,
+    },
     /// Drawing the training curves failed.
     #[error("{}: cannot draw the plot: {message}", path.display())]
     Plot {

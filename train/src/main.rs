@@ -95,6 +95,11 @@ struct Cli {
     /// With --resume it replaces the run's setting.
     #[arg(long)]
     bn_calibration_frames: Option<usize>,
+    /// Leave out training clips with a frame that cannot be read (a corrupt or missing image)
+    /// instead of stopping; the summary counts them. With --resume it turns this on for the
+    /// run.
+    #[arg(long)]
+    skip_bad_frames: bool,
     /// Ablation: no DynamicSSM block.
     #[arg(long)]
     no_dssm: bool,
@@ -147,6 +152,12 @@ fn run(cli: Cli) -> Result<()> {
         summary.seconds / 60.0,
         summary.non_finite
     );
+    if summary.unreadable_clips > 0 {
+        println!(
+            "{} training clips left out: a frame could not be read",
+            summary.unreadable_clips
+        );
+    }
     if let Some(m) = summary.validation {
         println!("validation: {}", metrics_line(&m));
     }
@@ -202,9 +213,10 @@ fn config_from(cli: &Cli) -> TrainConfig {
     c
 }
 
-/// The flags that apply to a new and a resumed run alike: the budget and the BatchNorm
-/// calibration.
+/// The flags that apply to a new and a resumed run alike: the budget, the BatchNorm
+/// calibration and leaving out unreadable clips.
 fn apply_run_flags(cli: &Cli, config: &mut TrainConfig) {
+    config.skip_bad_frames |= cli.skip_bad_frames;
     if let Some(b) = budget(cli) {
         config.budget = b;
     }

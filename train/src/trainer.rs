@@ -66,6 +66,9 @@ pub struct RunSummary {
     pub best: Option<BestValidation>,
     /// Skipped non-finite steps.
     pub non_finite: u64,
+    /// Training clips left out because a frame could not be read (`skip_bad_frames`) in this
+    /// invocation.
+    pub unreadable_clips: usize,
     /// Wall-clock seconds of this invocation.
     pub seconds: f64,
     /// The run folder.
@@ -162,7 +165,9 @@ where
     pub fn run(mut self, progress: &mut dyn Progress) -> Result<RunSummary> {
         let mut last_val = self.elapsed();
         while !self.finished() {
-            self.train_step(progress)?;
+            if let Err(e) = self.train_step(progress) {
+                return Err(self.stopped_by(e));
+            }
             if self.state.step.is_multiple_of(self.config.checkpoint_every) {
                 self.save()?;
             }
@@ -183,14 +188,48 @@ where
             validation: self.last_validation.map(|v| v.1),
             best: self.state.best,
             non_finite: self.state.non_finite.total,
+            unreadable_clips: self.loader.stats().skipped.skipped,
             seconds: self.started.elapsed().as_secs_f64(),
             run_dir: self.run_dir.clone(),
         })
     }
 
+    /// The error a step failed with. A frame that cannot be read is bad data, not a broken
+    /// run: the steps done since the last checkpoint are saved first, so that the run resumes
+    /// from here once the file is fixed, or with `skip_bad_frames`.
+    fn stopped_by(&mut self, error: TrainError) -> TrainError {
+        let TrainError::UnreadableFrame { error, .. } = error else {
+            return error;
+        };
+        match self.save() {
+            Ok(()) => TrainError::UnreadableFrame {
+                error,
+                step: self.state.step,
+                run_dir: self.run_dir.clone(),
+            },
+            Err(save) => save,
+        }
+    }
+
     fn train_step(&mut self, progress: &mut dyn Progress) -> Result<()> {
         let t0 = Instant::now();
-        let clip = self.loader.next_clip()?;
+        let skipped_before = self.loader.stats().skipped.skipped;
+        let clip = self
+            .loader
+            .next_clip()
+            .map_err(|error| TrainError::UnreadableFrame {
+                error,
+                step: self.state.step,
+                run_dir: self.run_dir.clone(),
+            })?;
+        if skipped_before == 0
+            && let Some(first) = self.loader.stats().skipped.messages.first()
+        {
+            progress.note(&format!(
+                "a training clip was left out (a frame cannot be read): {first}; the run's \
+                 summary counts all of them"
+            ));
+        }
         B::seed(&self.device, step_seed(self.config.seed, self.state.step));
         let (loss, mut stats) =
             clip_loss(&self.model, &self.config.criterion, &clip, &self.device)?;
@@ -274,28 +313,30 @@ where
     }
 
     /// Re-estimates the backbone's BatchNorm statistics on evenly spread training frames. A
-    /// frame that cannot be read ends it early with a notice: the statistics of the frames
-    /// before it are still a valid estimate, and none at all leaves the running averages.
+    /// frame that cannot be read is left out with a notice naming the first such file: the
+    /// other frames still give a valid estimate, and none at all leaves the running averages.
     fn recalibrate_norms(&mut self, progress: &mut dyn Progress) {
         let clip = self.config.clip_config();
         let (h, w) = (clip.input_height, clip.input_width);
-        let mut failure = None;
+        let (mut unread, mut first) = (0usize, None);
         let frames = self
             .data
             .calibration_frames(self.config.bn_calibration_frames, &clip)
-            .map_while(
+            .filter_map(
                 |f| match f.and_then(|f| image_tensor::<B>(&f, h, w, &self.device)) {
                     Ok(t) => Some(t),
                     Err(e) => {
-                        failure = Some(e);
+                        unread += 1;
+                        first.get_or_insert(e);
                         None
                     }
                 },
             );
         let used = recalibrate(&mut self.model.backbone, frames);
-        if let Some(e) = failure {
+        if let Some(e) = first {
             progress.note(&format!(
-                "BatchNorm statistics re-estimated on {used} frames only: {e}"
+                "BatchNorm statistics re-estimated on {used} frames; {unread} that could not be \
+                 read were left out, the first: {e}"
             ));
         }
     }

@@ -5,13 +5,14 @@ mod common;
 
 use std::path::Path;
 
-use common::{B, tiny_config, trained};
+use common::{B, Notes, on_disk, synthetic_on_disk, tiny_config, trained};
 use omnitrack_model::backbone::ResNet;
 use omnitrack_model::backbone::precise_stats::recalibrate;
 use omnitrack_model::omnitrack::OmniTrack;
 use omnitrack_train::config::TrainConfig;
 use omnitrack_train::data::RunData;
 use omnitrack_train::step::image_tensor;
+use omnitrack_train::trainer::Trainer;
 
 const FRAMES: usize = 6;
 
@@ -67,4 +68,27 @@ fn without_recalibration_the_checkpoint_keeps_the_running_averages() {
     let saved = statistics(&mut model.backbone);
     let estimated = recalibrated(model, &config, dir.path());
     assert!(max_difference(&saved, &estimated) > 1e-2);
+}
+
+#[test]
+fn a_frame_that_cannot_be_read_is_left_out_of_the_calibration_and_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let names = synthetic_on_disk(&data, 2, FRAMES);
+    let broken = data.join(&names[0]).join("img1/000003.jpg");
+    std::fs::write(&broken, b"not an image").unwrap();
+    let mut config = config(FRAMES);
+    config.data = on_disk(&data, &names[1]);
+    config.skip_bad_frames = true;
+    let mut notes = Notes::default();
+    Trainer::<B>::new(config, &dir.path().join("run"), false, Default::default())
+        .unwrap()
+        .run(&mut notes)
+        .unwrap();
+    let calibration: Vec<_> = notes.0.iter().filter(|n| n.contains("BatchNorm")).collect();
+    assert!(!calibration.is_empty(), "{:?}", notes.0);
+    for n in calibration {
+        let expected = format!("re-estimated on {} frames; 1 that could not", FRAMES - 1);
+        assert!(n.contains(&expected) && n.contains("000003.jpg"), "{n}");
+    }
 }

@@ -56,6 +56,10 @@ impl Window {
     }
 }
 
+/// Clips in a row that [`ClipLoader::next_clip`] leaves out before it gives up with the last
+/// error: a data set whose images are all unreadable then ends instead of looping for ever.
+pub const MAX_SKIPPED_IN_A_ROW: usize = 1000;
+
 /// An endless, seeded stream of training clips decoded in background threads.
 pub struct ClipLoader {
     receiver: Option<Receiver<(u64, Result<Clip>)>>,
@@ -113,8 +117,10 @@ impl ClipLoader {
     }
 
     /// The next clip of the stream. A frame that cannot be loaded is an error naming it, or,
-    /// with `skip_bad_frames`, its clip is left out and counted.
+    /// with `skip_bad_frames`, its clip is left out and counted, up to
+    /// [`MAX_SKIPPED_IN_A_ROW`] clips in a row.
     pub fn next_clip(&mut self) -> Result<Clip> {
+        let mut skipped = 0;
         loop {
             let result = self.take(self.next)?;
             self.next += 1;
@@ -124,7 +130,10 @@ impl ClipLoader {
                     self.stats.delivered += 1;
                     return Ok(clip);
                 }
-                Err(e) if self.skip_bad => self.stats.skipped.note(&e),
+                Err(e) if self.skip_bad && skipped + 1 < MAX_SKIPPED_IN_A_ROW => {
+                    skipped += 1;
+                    self.stats.skipped.note(&e);
+                }
                 Err(e) => return Err(e),
             }
         }
@@ -264,16 +273,36 @@ mod tests {
         );
     }
 
-    #[test]
-    fn bad_images_fail_or_are_skipped() {
-        let dir = tempfile::tempdir().unwrap();
-        let bad = dir.path().join("broken.jpg");
+    /// The test sequences with the frames `broken` picks (by index) read from a
+    /// file in `dir` that is no image.
+    fn with_broken_frames(
+        dir: &std::path::Path,
+        broken: impl Fn(usize) -> bool,
+    ) -> Arc<Vec<Sequence>> {
+        let bad = dir.join("broken.jpg");
         std::fs::write(&bad, b"garbage").unwrap();
         let mut seqs = (*sequences()).clone();
         for s in &mut seqs {
-            s.frames[5].image = crate::sequence::ImageSource::Path(bad.clone());
+            for (i, f) in s.frames.iter_mut().enumerate() {
+                if broken(i) {
+                    f.image = crate::sequence::ImageSource::Path(bad.clone());
+                }
+            }
         }
-        let seqs = Arc::new(seqs);
+        Arc::new(seqs)
+    }
+
+    fn lenient() -> ClipConfig {
+        ClipConfig {
+            skip_bad_frames: true,
+            ..config(2)
+        }
+    }
+
+    #[test]
+    fn bad_images_fail_or_are_skipped() {
+        let dir = tempfile::tempdir().unwrap();
+        let seqs = with_broken_frames(dir.path(), |i| i == 5);
         let strict: Vec<Result<Clip>> = ClipLoader::new(seqs.clone(), &config(2), 0)
             .unwrap()
             .take(30)
@@ -284,16 +313,23 @@ mod tests {
             .expect("some clip uses frame 5")
             .to_string();
         assert!(err.contains("broken.jpg"), "{err}");
-        let lenient = ClipConfig {
-            skip_bad_frames: true,
-            ..config(2)
-        };
-        let mut loader = ClipLoader::new(seqs, &lenient, 0).unwrap();
+        let mut loader = ClipLoader::new(seqs, &lenient(), 0).unwrap();
         for _ in 0..20 {
             loader.next_clip().unwrap();
         }
         assert!(loader.stats().skipped.skipped > 0);
         assert!(loader.position() > 20);
+    }
+
+    #[test]
+    fn a_stream_of_only_bad_clips_ends_with_the_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let seqs = with_broken_frames(dir.path(), |_| true);
+        let mut loader = ClipLoader::new(seqs, &lenient(), 0).unwrap();
+        let err = loader.next_clip().unwrap_err().to_string();
+        assert!(err.contains("broken.jpg"), "{err}");
+        assert_eq!(loader.stats().skipped.skipped, MAX_SKIPPED_IN_A_ROW - 1);
+        assert_eq!(loader.position(), MAX_SKIPPED_IN_A_ROW as u64);
     }
 
     #[test]

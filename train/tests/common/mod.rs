@@ -1,10 +1,12 @@
-//! What the library-level training tests share: a silent progress sink, a tiny synthetic run and
-//! the network of its last checkpoint.
+//! What the library-level training tests share: progress sinks, a tiny synthetic run, synthetic
+//! data on disk and the network of a run's last checkpoint.
+#![allow(dead_code, reason = "each test file uses a part of it")]
 
 use std::path::Path;
 
 use burn::backend::{Autodiff, NdArray};
 use burn::prelude::*;
+use omnitrack_data::synth::{DEFAULT_SEED, SynthConfig, SynthSequence, SynthSplit};
 use omnitrack_model::omnitrack::OmniTrack;
 use omnitrack_model::preset::Preset;
 use omnitrack_train::checkpoint;
@@ -24,6 +26,43 @@ impl Progress for Silent {
     fn validated(&mut self, _: u64, _: &ValidationMetrics) {}
     fn note(&mut self, message: &str) {
         panic!("unexpected notice: {message}");
+    }
+}
+
+/// Keeps every notice, for the tests that expect some.
+#[derive(Default)]
+pub struct Notes(pub Vec<String>);
+
+impl Progress for Notes {
+    fn step(&mut self, _: u64, _: u64, _: &ClipStats) {}
+    fn validated(&mut self, _: u64, _: &ValidationMetrics) {}
+    fn note(&mut self, message: &str) {
+        self.0.push(message.to_string());
+    }
+}
+
+/// Writes `n` synthetic training-split sequences of `frames` frames under `root` in the
+/// MOTChallenge layout; returns their names.
+pub fn synthetic_on_disk(root: &Path, n: u32, frames: usize) -> Vec<String> {
+    let synth = SynthConfig {
+        frames,
+        ..SynthConfig::default()
+    };
+    (0..n)
+        .map(|i| {
+            let s = SynthSequence::for_split(&synth, DEFAULT_SEED, SynthSplit::Train, i).unwrap();
+            s.write_mot(&root.join(s.name()), &|_| {}).unwrap();
+            s.name().to_string()
+        })
+        .collect()
+}
+
+/// The MOTChallenge data set at `root`, validated on the sequence `val`.
+pub fn on_disk(root: &Path, val: &str) -> DataSource {
+    DataSource::Dir {
+        path: root.to_path_buf(),
+        format: "mot".into(),
+        val: vec![val.to_string()],
     }
 }
 
