@@ -304,6 +304,15 @@ mod tests {
     }
 
     #[test]
+    fn the_shipped_checkpoint_loads() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let shipped = root.join(crate::run_dir::SHIPPED_CHECKPOINT);
+        if let Err(e) = load_tracker::<NdArray<f32>>(&shipped, &Default::default()) {
+            panic!("{e}");
+        }
+    }
+
+    #[test]
     fn a_network_record_that_does_not_fit_its_configuration_is_an_error() {
         let dir = tempfile::tempdir().unwrap();
         let tiny = Preset::Tiny.config();

@@ -4,9 +4,13 @@
 //! (a panic) and takes tensors of any shape (a panic, or wrong numbers, at the first forward).
 //! A `model.mpk` that does not belong to its `state.json` (files of two checkpoints mixed, a
 //! record written by another version of this code) would take either path. So the record is
-//! compared with one written from the freshly initialised network first: the same fields,
-//! lists of the same lengths and tensors of the same shapes. Values, parameter ids and the
-//! metadata are not compared.
+//! compared with one written from the freshly initialised network first: it must hold every
+//! field of the network, with lists of the same lengths and tensors of the same shapes. What
+//! the record holds beyond that is ignored, as Burn's loading ignores it: fields the network no
+//! longer has, and a module where the network's optional one is absent (such as a bias that a
+//! later version dropped). A module the network has but the record leaves out is a mismatch:
+//! Burn would drop it from the network without a word. Values, parameter ids and the metadata
+//! are not compared.
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -27,7 +31,7 @@ pub enum RecordLayoutError {
     Mismatch(String),
 }
 
-/// Checks that `bytes`, a record written by [`NamedMpkBytesRecorder`] at full precision, has
+/// Checks that `bytes`, a record written by [`NamedMpkBytesRecorder`] at full precision, holds
 /// the fields, list lengths and tensor shapes of `module`'s record.
 pub fn check_record_fits<B: Backend, M: Module<B>>(
     module: &M,
@@ -58,6 +62,8 @@ enum Layout {
     Map(BTreeMap<String, Layout>),
     List(Vec<Layout>),
     Integer(i128),
+    /// An absent optional module, or a constant's empty record.
+    Nil,
     Other,
 }
 
@@ -67,6 +73,7 @@ impl fmt::Display for Layout {
             Self::Map(fields) => write!(f, "a group of {} fields", fields.len()),
             Self::List(items) => write!(f, "a list of {}", items.len()),
             Self::Integer(v) => write!(f, "{v}"),
+            Self::Nil => f.write_str("nothing"),
             Self::Other => f.write_str("a value"),
         }
     }
@@ -79,9 +86,6 @@ fn compare(expected: &Layout, found: &Layout, path: &str) -> Result<(), String> 
         (Layout::Map(e), Layout::Map(f)) => {
             if let Some(key) = e.keys().find(|k| !f.contains_key(*k)) {
                 return Err(format!("{path}.{key} is missing"));
-            }
-            if let Some(key) = f.keys().find(|k| !e.contains_key(*k)) {
-                return Err(format!("{path}.{key} is not part of the network"));
             }
             e.iter()
                 .try_for_each(|(k, v)| compare(v, &f[k], &format!("{path}.{k}")))
@@ -110,6 +114,8 @@ fn compare(expected: &Layout, found: &Layout, path: &str) -> Result<(), String> 
                 .enumerate()
                 .try_for_each(|(i, (e, f))| compare(e, f, &format!("{path}.{i}")))
         }
+        // The network has no module here: Burn ignores what the record holds.
+        (Layout::Nil, _) => Ok(()),
         (Layout::Map(_) | Layout::List(_), _) | (_, Layout::Map(_) | Layout::List(_)) => Err(
             format!("{path} is {found} where the network has {expected}"),
         ),
@@ -186,11 +192,11 @@ impl<'de> Visitor<'de> for LayoutVisitor {
     }
 
     fn visit_none<E>(self) -> Result<Layout, E> {
-        Ok(Layout::Other)
+        Ok(Layout::Nil)
     }
 
     fn visit_unit<E>(self) -> Result<Layout, E> {
-        Ok(Layout::Other)
+        Ok(Layout::Nil)
     }
 }
 
@@ -208,11 +214,15 @@ mod tests {
     }
 
     fn net(widths: &[usize]) -> Net<B> {
+        net_with_bias(widths, true)
+    }
+
+    fn net_with_bias(widths: &[usize], bias: bool) -> Net<B> {
         let device = Default::default();
         Net {
             layers: widths
                 .windows(2)
-                .map(|w| LinearConfig::new(w[0], w[1]).init(&device))
+                .map(|w| LinearConfig::new(w[0], w[1]).with_bias(bias).init(&device))
                 .collect(),
         }
     }
@@ -228,6 +238,23 @@ mod tests {
         assert_eq!(
             check_record_fits(&net(&[3, 4, 2]), &bytes(&net(&[3, 4, 2]))),
             Ok(())
+        );
+    }
+
+    #[test]
+    fn what_the_network_does_not_have_is_ignored_as_burn_ignores_it() {
+        let with_bias = bytes(&net(&[3, 4]));
+        assert_eq!(
+            check_record_fits(&net_with_bias(&[3, 4], false), &with_bias),
+            Ok(())
+        );
+        let without_bias = bytes(&net_with_bias(&[3, 4], false));
+        let err = check_record_fits(&net(&[3, 4]), &without_bias).unwrap_err();
+        assert_eq!(
+            err,
+            RecordLayoutError::Mismatch(
+                "item.layers.0.bias is nothing where the network has a group of 2 fields".into()
+            )
         );
     }
 
