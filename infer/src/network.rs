@@ -8,7 +8,6 @@ use std::path::Path;
 
 use burn::module::Module;
 use burn::prelude::*;
-use burn::record::{FullPrecisionSettings, NamedMpkBytesRecorder, Recorder};
 use burn::tensor::activation::sigmoid;
 use image::RgbImage;
 use omnitrack_data::BBox;
@@ -18,7 +17,7 @@ use omnitrack_model::host;
 use omnitrack_model::instances::TrackQueries;
 use omnitrack_model::omnitrack::{FrameInput, FrameOutput, OmniTrack, OmniTrackConfig};
 use omnitrack_model::ops::TrackerBackend;
-use omnitrack_model::record_layout::check_record_fits;
+use omnitrack_model::record_layout::decode_fitting_record;
 use serde::Deserialize;
 
 use crate::decoder::{DecoderOutput, FrameOutputs};
@@ -244,9 +243,7 @@ pub fn load_tracker<B: TrackerBackend>(
         .model
         .init::<B>(device)
         .map_err(|e| fail(&state_path, e.to_string()))?;
-    check_record_fits(&model, &bytes).map_err(|e| fail(&model_path, e.to_string()))?;
-    let record = NamedMpkBytesRecorder::<FullPrecisionSettings>::default()
-        .load(bytes, device)
+    let record = decode_fitting_record(&model, bytes, device)
         .map_err(|e| fail(&model_path, e.to_string()))?;
     let model = model.load_record(record);
     Ok(NetworkTracker::new(
@@ -260,6 +257,7 @@ pub fn load_tracker<B: TrackerBackend>(
 mod tests {
     use super::*;
     use burn::backend::NdArray;
+    use burn::record::{FullPrecisionSettings, NamedMpkBytesRecorder, Recorder};
     use omnitrack_model::preset::Preset;
 
     #[test]

@@ -17,6 +17,9 @@ use std::fmt;
 
 use burn::module::Module;
 use burn::record::{FullPrecisionSettings, NamedMpkBytesRecorder, Recorder};
+
+/// How network records are written and read: named MessagePack at full precision.
+type NetworkRecorder = NamedMpkBytesRecorder<FullPrecisionSettings>;
 use burn::tensor::backend::Backend;
 use serde::de::{Deserialize, Deserializer, MapAccess, SeqAccess, Visitor};
 
@@ -31,13 +34,26 @@ pub enum RecordLayoutError {
     Mismatch(String),
 }
 
+/// Decodes `bytes`, a record written by [`NamedMpkBytesRecorder`] at full precision, for
+/// `module` once [`check_record_fits`] has found that it fits.
+pub fn decode_fitting_record<B: Backend, M: Module<B>>(
+    module: &M,
+    bytes: Vec<u8>,
+    device: &B::Device,
+) -> Result<M::Record, RecordLayoutError> {
+    check_record_fits(module, &bytes)?;
+    NetworkRecorder::default()
+        .load(bytes, device)
+        .map_err(|e| RecordLayoutError::Unreadable(e.to_string()))
+}
+
 /// Checks that `bytes`, a record written by [`NamedMpkBytesRecorder`] at full precision, holds
 /// the fields, list lengths and tensor shapes of `module`'s record.
 pub fn check_record_fits<B: Backend, M: Module<B>>(
     module: &M,
     bytes: &[u8],
 ) -> Result<(), RecordLayoutError> {
-    let expected = NamedMpkBytesRecorder::<FullPrecisionSettings>::default()
+    let expected = NetworkRecorder::default()
         .record(module.clone().into_record(), ())
         .map_err(|e| RecordLayoutError::Unreadable(format!("{e}")))?;
     let expected = item_of(&expected)?;
@@ -47,12 +63,12 @@ pub fn check_record_fits<B: Backend, M: Module<B>>(
 
 /// The record's content, without the metadata that names the Burn version and settings.
 fn item_of(bytes: &[u8]) -> Result<Layout, RecordLayoutError> {
-    let unreadable = |what: String| RecordLayoutError::Unreadable(what);
-    match rmp_serde::from_slice::<Layout>(bytes).map_err(|e| unreadable(e.to_string()))? {
+    use RecordLayoutError::Unreadable;
+    match rmp_serde::from_slice::<Layout>(bytes).map_err(|e| Unreadable(e.to_string()))? {
         Layout::Map(mut fields) => fields
             .remove("item")
-            .ok_or_else(|| unreadable("it has no `item` field".into())),
-        _ => Err(unreadable("it is not a map of fields".into())),
+            .ok_or_else(|| Unreadable("it has no `item` field".into())),
+        _ => Err(Unreadable("it is not a map of fields".into())),
     }
 }
 
@@ -228,7 +244,7 @@ mod tests {
     }
 
     fn bytes(n: &Net<B>) -> Vec<u8> {
-        NamedMpkBytesRecorder::<FullPrecisionSettings>::default()
+        NetworkRecorder::default()
             .record(n.clone().into_record(), ())
             .unwrap()
     }
@@ -256,6 +272,26 @@ mod tests {
                 "item.layers.0.bias is nothing where the network has a group of 2 fields".into()
             )
         );
+    }
+
+    #[test]
+    fn a_fitting_record_decodes_and_a_misfit_is_refused_before_burn_sees_it() {
+        let device = Default::default();
+        let weights = |n: &Net<B>| n.layers[1].weight.val().into_data();
+        let saved = net(&[3, 4, 2]);
+        // Read first: Burn initialises parameters lazily, and a clone read before would draw
+        // values of its own.
+        let expected = weights(&saved);
+        let Ok(record) = decode_fitting_record(&net(&[3, 4, 2]), bytes(&saved), &device) else {
+            panic!("a fitting record was refused");
+        };
+        let loaded = net(&[3, 4, 2]).load_record(record);
+        assert_eq!(weights(&loaded), expected);
+        // Burn's own loading would panic on the list length.
+        let Err(err) = decode_fitting_record(&net(&[3, 4]), bytes(&saved), &device) else {
+            panic!("a record of another network was decoded");
+        };
+        assert!(matches!(err, RecordLayoutError::Mismatch(_)), "{err}");
     }
 
     #[test]

@@ -16,7 +16,7 @@ use burn::module::{AutodiffModule, Module};
 use burn::optim::Optimizer;
 use burn::record::{FullPrecisionSettings, NamedMpkBytesRecorder, Record, Recorder};
 use burn::tensor::backend::AutodiffBackend;
-use omnitrack_model::record_layout::check_record_fits;
+use omnitrack_model::record_layout::decode_fitting_record;
 use serde::{Deserialize, Serialize};
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -218,23 +218,14 @@ fn read_network<B: AutodiffBackend, M: Module<B>>(
     device: &B::Device,
 ) -> Result<M::Record> {
     let bytes = fs::read(path).map_err(|e| TrainError::io(path, e))?;
-    check_record_fits(model, &bytes).map_err(|e| TrainError::Record {
+    decode_fitting_record(model, bytes, device).map_err(|e| TrainError::Record {
         path: path.to_path_buf(),
         message: e.to_string(),
-    })?;
-    decode_record::<B, _>(path, bytes, device)
+    })
 }
 
 fn read_record<B: AutodiffBackend, R: Record<B>>(path: &Path, device: &B::Device) -> Result<R> {
     let bytes = fs::read(path).map_err(|e| TrainError::io(path, e))?;
-    decode_record::<B, _>(path, bytes, device)
-}
-
-fn decode_record<B: AutodiffBackend, R: Record<B>>(
-    path: &Path,
-    bytes: Vec<u8>,
-    device: &B::Device,
-) -> Result<R> {
     Recorder::<B>::load(&Bytes::default(), bytes, device).map_err(|e| TrainError::Record {
         path: path.to_path_buf(),
         message: e.to_string(),

@@ -198,16 +198,9 @@ where
     /// run: the steps done since the last checkpoint are saved first, so that the run resumes
     /// from here once the file is fixed, or with `skip_bad_frames`.
     fn stopped_by(&mut self, error: TrainError) -> TrainError {
-        let TrainError::UnreadableFrame { error, .. } = error else {
-            return error;
-        };
-        match self.save() {
-            Ok(()) => TrainError::UnreadableFrame {
-                error,
-                step: self.state.step,
-                run_dir: self.run_dir.clone(),
-            },
-            Err(save) => save,
+        match error {
+            TrainError::UnreadableFrame { .. } => self.save().err().unwrap_or(error),
+            other => other,
         }
     }
 
