@@ -22,7 +22,7 @@ use omnitrack_data::dataset::ReadOptions;
 use omnitrack_data::dataset::mot::read_mot_sequence;
 use omnitrack_data::synth::{DEFAULT_SEED, SynthConfig, SynthSequence, SynthSplit};
 use omnitrack_infer::network::{InferBackend, NetworkTracker, load};
-use omnitrack_infer::{FrameModel, ManagerConfig, Mode, track_sequence};
+use omnitrack_infer::{FrameModel, Mode, TrackOptions, track_sequence};
 use omnitrack_model::preset::Preset;
 
 /// The shipped checkpoint, relative to the workspace root.
@@ -100,12 +100,12 @@ fn run() -> Result<(), String> {
         .map_err(|e| e.to_string())?
         .sequence;
     let (mut model, name) = model(&o)?;
-    let config = ManagerConfig::default();
+    let options = TrackOptions::new(o.mode);
     // One untimed pass warms up allocations and caches.
-    track_sequence(model.as_mut(), &sequence, &config, o.mode, &mut |_| Ok(()))
+    track_sequence(model.as_mut(), &sequence, &options, &mut |_| Ok(()))
         .map_err(|e| e.to_string())?;
     let start = Instant::now();
-    let rows = track_sequence(model.as_mut(), &sequence, &config, o.mode, &mut |_| Ok(()))
+    let tracks = track_sequence(model.as_mut(), &sequence, &options, &mut |_| Ok(()))
         .map_err(|e| e.to_string())?;
     let seconds = start.elapsed().as_secs_f64();
     println!(
@@ -115,7 +115,7 @@ fn run() -> Result<(), String> {
         sequence.height,
         1e3 * seconds / o.frames as f64,
         o.frames as f64 / seconds,
-        rows.len()
+        tracks.rows.len()
     );
     Ok(())
 }

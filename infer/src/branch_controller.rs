@@ -32,7 +32,8 @@
 //!
 //! The streak keeps a scene that hovers at a threshold from sending single frames to E2E; the
 //! motion window does the same for TBD. Both restart with every sequence
-//! ([`BranchController::reset`]). In an E2E frame of `auto`, births
+//! ([`BranchController::reset`]); a frame nothing was observed in restarts the streak
+//! ([`BranchController::interrupt`]). In an E2E frame of `auto`, births
 //! still need the ensemble's `e2e_birth_score` (see [`crate::ensemble`]).
 //!
 //! Since the ensemble takes E2E's output wherever both branches keep a tracklet, an E2E frame
@@ -280,6 +281,12 @@ impl BranchController {
         self.recent_motion.clear();
     }
 
+    /// A frame in which nothing was observed: it ends the streak of stable frames (rule 4), and
+    /// adds nothing to the motion window.
+    pub fn interrupt(&mut self) {
+        self.streak = 0;
+    }
+
     /// Its thresholds.
     pub fn config(&self) -> &ControllerConfig {
         &self.config
@@ -517,6 +524,12 @@ mod tests {
         run(&mut c, &ts, &[&stable, &stable]);
         c.reset();
         assert_eq!(run(&mut c, &ts, &[&stable, &stable]), vec![e, e]);
+        // So does a frame nothing was observed in.
+        c.interrupt();
+        assert_eq!(
+            run(&mut c, &ts, &[&stable, &stable, &stable]),
+            vec![e, e, s]
+        );
         let zero = ControllerConfig {
             stable_frames: 0,
             ..ControllerConfig::default()

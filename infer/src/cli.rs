@@ -58,6 +58,13 @@ pub struct Cli {
     #[arg(long, value_name = "FILE")]
     pub tracker_config: Option<PathBuf>,
 
+    /// Track a frame whose image cannot be read (or has another size than its sequence) as a
+    /// frame in which nothing was seen, instead of stopping: every track misses it (and ends if
+    /// it stays unseen longer than the lost buffer), nothing is written or drawn for it, and the
+    /// count is printed at the end. Default: stop at such a frame, naming the file.
+    #[arg(long)]
+    pub skip_bad_frames: bool,
+
     /// Track only these sequences (comma-separated names). Default: all of them.
     #[arg(long, value_name = "A,B", value_delimiter = ',')]
     pub seqs: Vec<String>,
@@ -74,6 +81,7 @@ mod tests {
         let cli = Cli::try_parse_from(["infer"]).unwrap();
         assert_eq!(cli.mode, Mode::Auto);
         assert!(cli.input.is_none() && cli.format.is_none() && !cli.visualize);
+        assert!(!cli.skip_bad_frames);
         let cli = Cli::try_parse_from([
             "infer",
             "--mode",
@@ -83,8 +91,10 @@ mod tests {
             "--seqs",
             "a,b",
             "--visualize",
+            "--skip-bad-frames",
         ])
         .unwrap();
+        assert!(cli.skip_bad_frames);
         assert_eq!(cli.mode, Mode::Tbd);
         assert_eq!(cli.format, Some(Format::Jrdb));
         assert_eq!(cli.seqs, ["a", "b"]);

@@ -44,8 +44,8 @@ pub use ensemble::{EnsembleConfig, Preference};
 pub use error::{InferError, Result};
 pub use kalman::{KalmanBox, KalmanConfig};
 pub use pipeline::{
-    FrameEvent, FrameModel, GroundTruthModel, Observer, TrackedSequence, track_dataset,
-    track_sequence,
+    FrameEvent, FrameModel, GroundTruthModel, Observer, SequenceTracks, TrackOptions,
+    TrackedSequence, track_dataset, track_sequence,
 };
 pub use run_dir::{CheckpointOrigin, ResolvedCheckpoint, resolve_checkpoint};
 pub use tbd::TbdConfig;

@@ -16,10 +16,10 @@ use indicatif::{ProgressBar, ProgressStyle};
 use omnitrack_data::dataset::{self, Format, ReadOptions};
 use omnitrack_data::sequence::Sequence;
 use omnitrack_data::synth::{self, SynthConfig, SynthSequence, SynthSplit};
-use omnitrack_infer::pipeline::FrameEvent;
+use omnitrack_infer::pipeline::{FrameEvent, TrackOptions};
 use omnitrack_infer::run_dir::{self, RUNS_DIR, SHIPPED_CHECKPOINT};
 use omnitrack_infer::{
-    Branch, FrameModel, ManagerConfig, Mode, network, track_dataset, visualize, writer,
+    Branch, FrameModel, InferError, ManagerConfig, Mode, network, track_dataset, visualize, writer,
 };
 
 use crate::cli::Cli;
@@ -84,14 +84,12 @@ fn run(cli: &Cli) -> Result<()> {
         input.sequences.len(),
         input.root.display()
     );
-    track_and_report(
-        &input,
-        model.as_mut(),
-        &config,
-        cli.mode,
-        cli.visualize,
-        &out,
-    )
+    let options = TrackOptions {
+        config,
+        mode: cli.mode,
+        skip_bad_frames: cli.skip_bad_frames,
+    };
+    track_and_report(&input, model.as_mut(), &options, cli.visualize, &out)
 }
 
 /// Tracks `input` with `model`, writes the result files (and, with `visualize`, the drawn
@@ -99,39 +97,50 @@ fn run(cli: &Cli) -> Result<()> {
 fn track_and_report(
     input: &Input,
     model: &mut dyn FrameModel,
-    config: &ManagerConfig,
-    mode: Mode,
+    options: &TrackOptions,
     visualize: bool,
     out: &Path,
 ) -> Result<()> {
     let started = Instant::now();
     let bar = progress_bar(frame_count(&input.sequences));
     let mut branches = [0usize; 3];
+    let mut first_unreadable = None;
     let mut observe = |e: &FrameEvent<'_>| -> omnitrack_infer::Result<()> {
         if e.index == 0 {
             bar.set_message(e.sequence.name.clone());
         }
         bar.inc(1);
-        branches[match e.result.branch {
-            Branch::E2e => 0,
-            Branch::Tbd => 1,
-            Branch::Ensemble => 2,
-        }] += 1;
+        if let Some(branch) = e.result.branch {
+            branches[match branch {
+                Branch::E2e => 0,
+                Branch::Tbd => 1,
+                Branch::Ensemble => 2,
+            }] += 1;
+        }
+        if let (Err(error), None) = (e.image, &first_unreadable) {
+            // `suspend`, not `println`: a hidden bar (stderr not a terminal) drops its lines.
+            bar.suspend(|| {
+                eprintln!(
+                    "warning: {error}; tracked as a frame in which nothing was seen (only the \
+                     first such frame is named)"
+                );
+            });
+            first_unreadable = Some(error.to_string());
+        }
         if visualize {
             visualize::write_event(out, e)?;
         }
         Ok(())
     };
-    let sequences = &input.sequences;
     let written = track_dataset(
         model,
-        sequences,
-        config,
-        mode,
+        &input.sequences,
+        options,
         out,
         input.format,
         &mut observe,
-    )?;
+    )
+    .map_err(|e| stopped_by(e, out))?;
     bar.finish_and_clear();
     let secs = started.elapsed().as_secs_f64();
     let frames: usize = written.iter().map(|w| w.frames).sum();
@@ -141,11 +150,30 @@ fn track_and_report(
         frames as f64 / secs.max(1e-9),
         out.display()
     );
-    if mode == Mode::Auto {
+    let unreadable: usize = written.iter().map(|w| w.unreadable_frames).sum();
+    if let Some(first) = first_unreadable {
+        println!(
+            "{unreadable} frame(s) could not be read and were tracked unseen; the first: {first}"
+        );
+    }
+    if options.mode == Mode::Auto {
         let [e2e, tbd, ensemble] = branches;
         println!("branches chosen: e2e {e2e}, tbd {tbd}, ensemble {ensemble} frames");
     }
     evaluate(input, out)
+}
+
+/// The error that stopped tracking; for a frame that could not be read, with what was kept and
+/// how to go on.
+fn stopped_by(error: InferError, out: &Path) -> anyhow::Error {
+    match error {
+        InferError::Frame { .. } => anyhow::anyhow!(
+            "{error}; the sequences finished before it have their result files in {}; to track \
+             such a frame as one in which nothing was seen, run again with --skip-bad-frames",
+            out.display()
+        ),
+        other => other.into(),
+    }
 }
 
 /// Reads the sequences of the data-set root `root` (only `seqs` when not empty).
@@ -281,8 +309,7 @@ mod tests {
         track_and_report(
             &input,
             &mut model,
-            &ManagerConfig::default(),
-            Mode::Auto,
+            &TrackOptions::new(Mode::Auto),
             true,
             &out,
         )
@@ -310,8 +337,7 @@ mod tests {
         track_and_report(
             &input,
             &mut model,
-            &ManagerConfig::default(),
-            Mode::Tbd,
+            &TrackOptions::new(Mode::Tbd),
             false,
             &out,
         )
@@ -319,6 +345,37 @@ mod tests {
         assert!(out.join(format!("{name}.txt")).is_file());
         assert!(!out.join("metrics.json").exists());
         assert!(!out.join("vis").exists());
+    }
+
+    #[test]
+    fn an_unreadable_frame_stops_the_run_or_is_tracked_unseen() {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path().join("data");
+        let name = dataset(&root);
+        let bad = root.join(&name).join("img1").join("000004.jpg");
+        std::fs::write(&bad, b"not an image").unwrap();
+        let input = read_input(&root, None, &[]).unwrap();
+        let out = dir.path().join("out");
+        let mut model = GroundTruthModel::new(&input.sequences, 0.03);
+        let stop = TrackOptions::new(Mode::Auto);
+        let err = track_and_report(&input, &mut model, &stop, false, &out).unwrap_err();
+        let msg = format!("{err:#}");
+        assert!(
+            msg.contains("000004.jpg") && msg.contains("--skip-bad-frames"),
+            "{msg}"
+        );
+        let skip = TrackOptions {
+            skip_bad_frames: true,
+            ..stop
+        };
+        let mut model = GroundTruthModel::new(&input.sequences, 0.03);
+        track_and_report(&input, &mut model, &skip, true, &out).unwrap();
+        let rows = std::fs::read_to_string(out.join(format!("{name}.txt"))).unwrap();
+        assert!(!rows.is_empty() && rows.lines().all(|l| !l.starts_with("4,")));
+        assert!(out.join("metrics.json").is_file());
+        let drawn = std::fs::read_dir(out.join("vis").join(&name)).unwrap();
+        assert_eq!(drawn.count(), 9);
+        assert!(!visualize::frame_path(&out, &name, 4).exists());
     }
 
     #[test]

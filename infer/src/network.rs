@@ -174,6 +174,11 @@ impl<B: TrackerBackend> FrameModel for NetworkTracker<B> {
         Ok(outputs)
     }
 
+    fn skip_frame(&mut self) {
+        // The memory dates what it stores by frame; the tracklets miss this one.
+        self.frame += 1;
+    }
+
     fn embedding_dim(&self) -> usize {
         self.model.hidden_dim()
     }

@@ -31,6 +31,10 @@ pub trait FrameModel {
     /// `track_outputs` one per entry of `live`, in order, and `candidates` for new objects.
     fn step(&mut self, image: &RgbImage, live: &[LiveTracklet<'_>]) -> Result<FrameOutputs>;
 
+    /// Moves past the next frame without seeing it (its image could not be read), so that
+    /// whatever the model keeps per frame stays in step with the sequence.
+    fn skip_frame(&mut self);
+
     /// Length of every output embedding.
     fn embedding_dim(&self) -> usize;
 }
@@ -44,8 +48,9 @@ pub struct FrameEvent<'a> {
     pub index: usize,
     /// The frame.
     pub frame: &'a Frame,
-    /// Its pixels.
-    pub image: &'a RgbImage,
+    /// Its pixels, or why they could not be read (with
+    /// [`TrackOptions::skip_bad_frames`]: the frame was tracked as one nothing was observed in).
+    pub image: std::result::Result<&'a RgbImage, &'a InferError>,
     /// What the Tracklet Management produced for it.
     pub result: &'a FrameResult,
     /// The tracklets alive after the frame (their histories give the trajectories).
@@ -54,6 +59,30 @@ pub struct FrameEvent<'a> {
 
 /// Called after every frame; an error stops the run.
 pub type Observer<'o> = dyn FnMut(&FrameEvent<'_>) -> Result<()> + 'o;
+
+/// How sequences are tracked.
+#[derive(Debug, Clone, Copy)]
+pub struct TrackOptions {
+    /// The Tracklet Management's thresholds (the embedding length is taken from the model).
+    pub config: ManagerConfig,
+    /// The tracking mode.
+    pub mode: Mode,
+    /// A frame whose image cannot be read, or has another size than its sequence, is tracked as
+    /// a frame in which nothing was observed ([`TrackletManager::step_unobserved`]) instead of
+    /// stopping the run.
+    pub skip_bad_frames: bool,
+}
+
+impl TrackOptions {
+    /// The default thresholds in `mode`, stopping at a bad frame.
+    pub fn new(mode: Mode) -> Self {
+        Self {
+            config: ManagerConfig::default(),
+            mode,
+            skip_bad_frames: false,
+        }
+    }
+}
 
 /// What [`track_dataset`] wrote for one sequence.
 #[derive(Debug, Clone, PartialEq)]
@@ -64,32 +93,52 @@ pub struct TrackedSequence {
     pub frames: usize,
     /// Result rows written.
     pub rows: usize,
+    /// Frames whose image could not be read (tracked as unobserved).
+    pub unreadable_frames: usize,
     /// The result file.
     pub path: PathBuf,
 }
 
-/// Tracks one sequence from a fresh Tracklet Management (identities restart at 1) and returns
-/// its result rows, with the sequence's frame numbers and boxes wrapped into `[0, W)`. The
-/// embedding length of `config` is taken from the model.
+/// A tracked sequence: its result rows and how many of its frames could not be read.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SequenceTracks {
+    /// The result rows, with the sequence's frame numbers and boxes wrapped into `[0, W)`.
+    pub rows: Vec<ResultRow>,
+    /// Frames tracked as unobserved because their image could not be read.
+    pub unreadable_frames: usize,
+}
+
+/// Tracks one sequence from a fresh Tracklet Management (identities restart at 1).
 pub fn track_sequence(
     model: &mut dyn FrameModel,
     sequence: &Sequence,
-    config: &ManagerConfig,
-    mode: Mode,
+    options: &TrackOptions,
     observer: &mut Observer<'_>,
-) -> Result<Vec<ResultRow>> {
+) -> Result<SequenceTracks> {
     let config = ManagerConfig {
         embedding_dim: model.embedding_dim(),
-        ..*config
+        ..options.config
     };
-    let mut manager = TrackletManager::new(config, mode, f64::from(sequence.width))?;
+    let mut manager = TrackletManager::new(config, options.mode, f64::from(sequence.width))?;
     model.begin_sequence(sequence.width, sequence.height)?;
-    let mut rows = Vec::new();
+    let mut tracks = SequenceTracks {
+        rows: Vec::new(),
+        unreadable_frames: 0,
+    };
     for (index, frame) in sequence.frames.iter().enumerate() {
-        let image = load_frame(sequence, frame)?;
-        let outputs = model.step(&image, &manager.live_tracklets())?;
-        let result = manager.step(outputs)?;
-        rows.extend(result.tracks.iter().map(|t| ResultRow {
+        let image = match load_frame(sequence, frame) {
+            Err(e) if !options.skip_bad_frames => return Err(e),
+            image => image,
+        };
+        let result = match &image {
+            Ok(image) => manager.step(model.step(image, &manager.live_tracklets())?)?,
+            Err(_) => {
+                model.skip_frame();
+                tracks.unreadable_frames += 1;
+                manager.step_unobserved()
+            }
+        };
+        tracks.rows.extend(result.tracks.iter().map(|t| ResultRow {
             frame: frame.number,
             id: i64::try_from(t.id).unwrap_or(i64::MAX),
             bbox: t.bbox,
@@ -99,12 +148,12 @@ pub fn track_sequence(
             sequence,
             index,
             frame,
-            image: &image,
+            image: image.as_ref(),
             result: &result,
             tracklets: manager.tracklets(),
         })?;
     }
-    Ok(rows)
+    Ok(tracks)
 }
 
 /// Tracks every sequence in turn and writes `<out_dir>/<seq>.txt` in `format` as each one
@@ -112,8 +161,7 @@ pub fn track_sequence(
 pub fn track_dataset(
     model: &mut dyn FrameModel,
     sequences: &[Sequence],
-    config: &ManagerConfig,
-    mode: Mode,
+    options: &TrackOptions,
     out_dir: &Path,
     format: Format,
     observer: &mut Observer<'_>,
@@ -121,12 +169,13 @@ pub fn track_dataset(
     sequences
         .iter()
         .map(|sequence| {
-            let rows = track_sequence(model, sequence, config, mode, observer)?;
-            let path = writer::write_sequence(out_dir, &sequence.name, &rows, format)?;
+            let tracks = track_sequence(model, sequence, options, observer)?;
+            let path = writer::write_sequence(out_dir, &sequence.name, &tracks.rows, format)?;
             Ok(TrackedSequence {
                 name: sequence.name.clone(),
                 frames: sequence.len(),
-                rows: rows.len(),
+                rows: tracks.rows.len(),
+                unreadable_frames: tracks.unreadable_frames,
                 path,
             })
         })
@@ -248,14 +297,24 @@ impl FrameModel for GroundTruthModel {
         Ok(FrameOutputs::new(track_outputs, candidates))
     }
 
+    fn skip_frame(&mut self) {
+        self.frame += 1;
+    }
+
     fn embedding_dim(&self) -> usize {
         2
     }
 }
 
-/// The frame's pixels, which must have the sequence's size (the boxes are in its pixels).
+/// The frame's pixels, which must have the sequence's size (the boxes are in its pixels). Every
+/// error is an [`InferError::Frame`].
 fn load_frame(sequence: &Sequence, frame: &Frame) -> Result<RgbImage> {
-    let image = frame.image.load()?;
+    let bad = |message| InferError::Frame {
+        sequence: sequence.name.clone(),
+        frame: frame.number,
+        message,
+    };
+    let image = frame.image.load().map_err(|e| bad(e.to_string()))?;
     if image.dimensions() == (sequence.width, sequence.height) {
         return Ok(image);
     }
@@ -263,17 +322,13 @@ fn load_frame(sequence: &Sequence, frame: &Frame) -> Result<RgbImage> {
         .image
         .path()
         .map_or_else(String::new, |p| format!(" ({})", p.display()));
-    Err(InferError::Frame {
-        sequence: sequence.name.clone(),
-        frame: frame.number,
-        message: format!(
-            "image{origin} is {}x{}, the sequence is {}x{}",
-            image.width(),
-            image.height(),
-            sequence.width,
-            sequence.height
-        ),
-    })
+    Err(bad(format!(
+        "image{origin} is {}x{}, the sequence is {}x{}",
+        image.width(),
+        image.height(),
+        sequence.width,
+        sequence.height
+    )))
 }
 
 #[cfg(test)]
@@ -305,15 +360,15 @@ mod tests {
     fn oracle_tracks_keep_their_identities() {
         let sequence = &synthetic()[0];
         let mut model = GroundTruthModel::new(std::slice::from_ref(sequence), 0.03);
-        let rows = track_sequence(
+        let tracks = track_sequence(
             &mut model,
             sequence,
-            &ManagerConfig::default(),
-            Mode::Auto,
+            &TrackOptions::new(Mode::Auto),
             &mut no_observer(),
         )
         .unwrap();
-        assert!(!rows.is_empty());
+        let rows = tracks.rows;
+        assert!(!rows.is_empty() && tracks.unreadable_frames == 0);
         // Each ground-truth identity is matched (IoU > 0.5) to one output identity nearly always.
         let mut votes: HashMap<u64, HashMap<i64, usize>> = HashMap::new();
         for frame in &sequence.frames {
@@ -357,8 +412,7 @@ mod tests {
             let written = track_dataset(
                 &mut model,
                 &sequences,
-                &ManagerConfig::default(),
-                mode,
+                &TrackOptions::new(mode),
                 &out,
                 Format::Mot,
                 &mut count,
@@ -383,12 +437,12 @@ mod tests {
     fn a_second_sequence_restarts_identities() {
         let sequence = &synthetic()[0];
         let mut model = GroundTruthModel::new(&[sequence.clone(), sequence.clone()], 0.03);
-        let cfg = ManagerConfig::default();
-        let first = track_sequence(&mut model, sequence, &cfg, Mode::E2e, &mut no_observer());
-        let second = track_sequence(&mut model, sequence, &cfg, Mode::E2e, &mut no_observer());
+        let opts = TrackOptions::new(Mode::E2e);
+        let first = track_sequence(&mut model, sequence, &opts, &mut no_observer());
+        let second = track_sequence(&mut model, sequence, &opts, &mut no_observer());
         assert_eq!(first.unwrap(), second.unwrap());
         // The model was given two sequences: a third is an error, not a panic.
-        let third = track_sequence(&mut model, sequence, &cfg, Mode::E2e, &mut no_observer());
+        let third = track_sequence(&mut model, sequence, &opts, &mut no_observer());
         assert!(matches!(third, Err(InferError::Model(_))));
     }
 
@@ -396,7 +450,7 @@ mod tests {
     fn observer_errors_and_bad_images_stop_the_run() {
         let mut sequence = synthetic().remove(0);
         let mut model = GroundTruthModel::new(&[sequence.clone(), sequence.clone()], 0.03);
-        let cfg = ManagerConfig::default();
+        let opts = TrackOptions::new(Mode::Tbd);
         let mut fail = |e: &FrameEvent<'_>| -> Result<()> {
             if e.index == 3 {
                 Err(InferError::Data("stop".into()))
@@ -404,11 +458,66 @@ mod tests {
                 Ok(())
             }
         };
-        let err = track_sequence(&mut model, &sequence, &cfg, Mode::Tbd, &mut fail);
+        let err = track_sequence(&mut model, &sequence, &opts, &mut fail);
         assert_eq!(err.unwrap_err(), InferError::Data("stop".into()));
         sequence.frames[2].image = ImageSource::Memory(Arc::new(RgbImage::new(10, 10)));
-        let err = track_sequence(&mut model, &sequence, &cfg, Mode::Tbd, &mut no_observer());
+        let err = track_sequence(&mut model, &sequence, &opts, &mut no_observer());
         let msg = err.unwrap_err().to_string();
         assert!(msg.contains("frame 3") && msg.contains("10x10"), "{msg}");
+    }
+
+    /// The output identity matched (IoU > 0.5) to ground-truth identity `gt` in frame `number`.
+    fn matched_id(rows: &[ResultRow], sequence: &Sequence, number: u32, gt: u64) -> Option<i64> {
+        let frame = sequence.frames.iter().find(|f| f.number == number)?;
+        let truth = frame.annotations.iter().find(|a| a.id == gt)?;
+        let width = f64::from(sequence.width);
+        rows.iter()
+            .filter(|r| r.frame == number)
+            .find(|r| r.bbox.wrap_iou(&truth.bbox, width) > 0.5)
+            .map(|r| r.id)
+    }
+
+    #[test]
+    fn bad_frames_are_tracked_unobserved_when_asked() {
+        let mut sequence = synthetic().remove(0);
+        let missing = PathBuf::from("/nonexistent/000006.png");
+        sequence.frames[5].image = ImageSource::Path(missing);
+        sequence.frames[6].image = ImageSource::Memory(Arc::new(RgbImage::new(10, 10)));
+        let mut model = GroundTruthModel::new(&[sequence.clone(), sequence.clone()], 0.03);
+        let mut opts = TrackOptions::new(Mode::Auto);
+        let err = track_sequence(&mut model, &sequence, &opts, &mut no_observer()).unwrap_err();
+        assert!(matches!(err, InferError::Frame { frame: 6, .. }), "{err}");
+        assert!(err.to_string().contains("000006.png"), "{err}");
+
+        opts.skip_bad_frames = true;
+        let mut unobserved = Vec::new();
+        let mut observe = |e: &FrameEvent<'_>| -> Result<()> {
+            if e.image.is_err() {
+                unobserved.push((e.frame.number, e.result.branch, e.result.tracks.len()));
+            }
+            Ok(())
+        };
+        let tracks = track_sequence(&mut model, &sequence, &opts, &mut observe).unwrap();
+        assert_eq!(tracks.unreadable_frames, 2);
+        assert_eq!(unobserved, [(6, None, 0), (7, None, 0)]);
+        assert!(tracks.rows.iter().all(|r| r.frame != 6 && r.frame != 7));
+        // The model stayed in step: it has answered for every frame of the sequence.
+        assert!(model.step(&RgbImage::new(1, 1), &[]).is_err());
+        // The model stayed in step (its boxes still fit) and the targets seen on both sides of
+        // the gap kept their identities.
+        let gts: Vec<u64> = sequence.frames[4]
+            .annotations
+            .iter()
+            .map(|a| a.id)
+            .collect();
+        let across = gts
+            .iter()
+            .filter_map(|&gt| {
+                let before = matched_id(&tracks.rows, &sequence, 5, gt)?;
+                Some((before, matched_id(&tracks.rows, &sequence, 9, gt)?))
+            })
+            .collect::<Vec<_>>();
+        assert!(!across.is_empty());
+        assert!(across.iter().all(|(a, b)| a == b), "{across:?}");
     }
 }

@@ -127,8 +127,9 @@ pub struct LiveTracklet<'a> {
 pub struct FrameResult {
     /// Frame index within the sequence (0-based).
     pub frame: u64,
-    /// The branch that ran.
-    pub branch: Branch,
+    /// The branch that ran; `None` for a frame nothing was observed in
+    /// ([`TrackletManager::step_unobserved`]).
+    pub branch: Option<Branch>,
     /// The scene measurements, in `auto` mode.
     pub scene: Option<SceneState>,
     /// The output tracks, in tracklet order.
@@ -240,7 +241,27 @@ impl TrackletManager {
             }
         };
         let decision = self.decide(branch, &outputs)?;
-        let (tracks, removed, capped_births) = self.apply(&decision, &outputs);
+        Ok(self.finish(Some(branch), scene, &decision, &outputs))
+    }
+
+    /// Goes through a frame in which nothing could be observed (its image could not be read):
+    /// every tracklet misses it, as if its target were hidden, nothing is born, the motion
+    /// filters predict on, and no branch runs.
+    pub fn step_unobserved(&mut self) -> FrameResult {
+        self.controller.interrupt();
+        let decision = BranchDecision::none(self.tracklets.len());
+        self.finish(None, None, &decision, &FrameOutputs::default())
+    }
+
+    /// Applies `decision` and closes the frame.
+    fn finish(
+        &mut self,
+        branch: Option<Branch>,
+        scene: Option<SceneState>,
+        decision: &BranchDecision,
+        outputs: &FrameOutputs,
+    ) -> FrameResult {
+        let (tracks, removed, capped_births) = self.apply(decision, outputs);
         let result = FrameResult {
             frame: self.frame,
             branch,
@@ -250,7 +271,7 @@ impl TrackletManager {
             capped_births,
         };
         self.frame += 1;
-        Ok(result)
+        result
     }
 
     fn measure(&self, outputs: &FrameOutputs) -> SceneState {
@@ -674,13 +695,13 @@ mod tests {
         let r = step(&mut m, vec![], vec![obj(100.0, 0.9), obj(500.0, 0.9)]);
         assert_eq!(
             (r.branch, r.scene.map(|s| s.mean_track_confidence)),
-            (Branch::Ensemble, Some(None))
+            (Some(Branch::Ensemble), Some(None))
         );
         // E2E once the scene has stayed stable for `stable_frames` frames.
         let streak = m.config().controller.stable_frames;
-        let mut expected = vec![Branch::Ensemble; streak - 1];
-        expected.push(Branch::E2e);
-        let stable_run = |m: &mut TrackletManager| -> Vec<Branch> {
+        let mut expected = vec![Some(Branch::Ensemble); streak - 1];
+        expected.push(Some(Branch::E2e));
+        let stable_run = |m: &mut TrackletManager| -> Vec<Option<Branch>> {
             (0..streak)
                 .map(|_| step(m, vec![obj(101.0, 0.9), obj(501.0, 0.9)], vec![]).branch)
                 .collect()
@@ -691,15 +712,15 @@ mod tests {
             vec![obj(102.0, 0.2), obj(502.0, 0.25)],
             vec![obj(102.0, 0.9), obj(502.0, 0.9)],
         );
-        assert_eq!((r.branch, ids(&r)), (Branch::Tbd, vec![1, 2]));
+        assert_eq!((r.branch, ids(&r)), (Some(Branch::Tbd), vec![1, 2]));
         // The streak starts again after it.
         assert_eq!(stable_run(&mut m), expected);
         // A target that E2E loses (its output below τ_U) sends the next frames to the ensemble,
         // where TBD may recover it.
         let r = step(&mut m, vec![obj(101.0, 0.9), obj(501.0, 0.45)], vec![]);
-        assert_eq!((r.branch, ids(&r)), (Branch::E2e, vec![1]));
+        assert_eq!((r.branch, ids(&r)), (Some(Branch::E2e), vec![1]));
         let r = step(&mut m, vec![obj(101.0, 0.9), obj(501.0, 0.9)], vec![]);
-        assert_eq!(r.branch, Branch::Ensemble);
+        assert_eq!(r.branch, Some(Branch::Ensemble));
         assert!(
             manager(Mode::Tbd)
                 .step(FrameOutputs::default())
@@ -727,10 +748,13 @@ mod tests {
         };
         assert_eq!(
             ids_after_turn(Mode::Auto, true),
-            (Branch::Tbd, vec![1, 2, 3])
+            (Some(Branch::Tbd), vec![1, 2, 3])
         );
-        assert_eq!(ids_after_turn(Mode::Auto, false), (Branch::Tbd, vec![]));
-        assert_eq!(ids_after_turn(Mode::Tbd, true), (Branch::Tbd, vec![]));
+        assert_eq!(
+            ids_after_turn(Mode::Auto, false),
+            (Some(Branch::Tbd), vec![])
+        );
+        assert_eq!(ids_after_turn(Mode::Tbd, true), (Some(Branch::Tbd), vec![]));
     }
 
     #[test]
@@ -759,8 +783,45 @@ mod tests {
                 m.tracklets().iter().map(hundreds).collect::<Vec<_>>(),
             )
         };
-        assert_eq!(tracklets_after(Mode::Auto), (Branch::E2e, vec![1, 8]));
-        assert_eq!(tracklets_after(Mode::E2e), (Branch::E2e, vec![1, 8, 6]));
+        assert_eq!(tracklets_after(Mode::Auto), (Some(Branch::E2e), vec![1, 8]));
+        assert_eq!(
+            tracklets_after(Mode::E2e),
+            (Some(Branch::E2e), vec![1, 8, 6])
+        );
+    }
+
+    #[test]
+    fn an_unobserved_frame_misses_every_tracklet() {
+        let config = ManagerConfig {
+            lifecycle: LifecycleConfig {
+                max_lost_frames: 2,
+                ..LifecycleConfig::default()
+            },
+            ..ManagerConfig::default()
+        };
+        let mut m = TrackletManager::new(config, Mode::Auto, W).unwrap();
+        step(&mut m, vec![], vec![obj(100.0, 0.9), obj(600.0, 0.9)]);
+        step(
+            &mut m,
+            vec![obj(104.0, 0.9), obj(604.0, 0.9)],
+            vec![obj(300.0, 0.9)],
+        );
+        let prior = m.tracklets()[0].prior_box(W).x;
+        let r = m.step_unobserved();
+        // No branch ran and nothing is output; the tentative birth ends, the two tracks wait in
+        // the lost buffer while their filters predict on.
+        assert_eq!((r.branch, r.tracks.len(), r.removed), (None, 0, vec![3]));
+        let states: Vec<_> = m.tracklets().iter().map(Tracklet::state).collect();
+        assert_eq!(states, [TrackState::Lost, TrackState::Lost]);
+        assert!(m.tracklets()[0].prior_box(W).x > prior);
+        assert_eq!(m.frame(), 3);
+        // Seen again, they keep their identities.
+        let r = step(&mut m, vec![obj(112.0, 0.9), obj(612.0, 0.9)], vec![]);
+        assert_eq!(ids(&r), vec![1, 2]);
+        // More unobserved frames than the lost buffer holds end them.
+        let removed: Vec<Vec<u64>> = (0..3).map(|_| m.step_unobserved().removed).collect();
+        assert_eq!(removed, [vec![], vec![], vec![1, 2]]);
+        assert!(m.tracklets().is_empty());
     }
 
     #[test]

@@ -144,13 +144,17 @@ pub fn write_png(path: &Path, image: &RgbImage) -> Result<()> {
     write_atomic(path, bytes.get_ref())
 }
 
-/// Draws the tracks of one pipeline frame and writes it under `out_dir`; returns the path.
-pub fn write_event(out_dir: &Path, event: &FrameEvent<'_>) -> Result<PathBuf> {
-    let style = Style::for_height(event.image.height());
-    let canvas = render_frame(event.image, &event.result.tracks, event.tracklets, &style);
+/// Draws the tracks of one pipeline frame and writes it under `out_dir`; returns the path, or
+/// `None` for a frame whose image could not be read (there is nothing to draw on).
+pub fn write_event(out_dir: &Path, event: &FrameEvent<'_>) -> Result<Option<PathBuf>> {
+    let Ok(image) = event.image else {
+        return Ok(None);
+    };
+    let style = Style::for_height(image.height());
+    let canvas = render_frame(image, &event.result.tracks, event.tracklets, &style);
     let path = frame_path(out_dir, &event.sequence.name, event.frame.number);
     write_png(&path, &canvas)?;
-    Ok(path)
+    Ok(Some(path))
 }
 
 /// Rectangle outline between corners `a` and `b` (inclusive).

@@ -4,9 +4,9 @@
 use std::path::Path;
 
 use omnitrack_eval::{Options, Summary, evaluate_dirs};
+use omnitrack_infer::Mode;
 use omnitrack_infer::network::NetworkTracker;
-use omnitrack_infer::pipeline::track_dataset;
-use omnitrack_infer::{ManagerConfig, Mode};
+use omnitrack_infer::pipeline::{TrackOptions, track_dataset};
 use omnitrack_model::omnitrack::OmniTrack;
 use omnitrack_model::ops::TrackerBackend;
 
@@ -26,8 +26,7 @@ pub fn validate<B: TrackerBackend>(
     track_dataset(
         &mut tracker,
         &data.val,
-        &ManagerConfig::default(),
-        mode,
+        &TrackOptions::new(mode),
         out_dir,
         data.format,
         &mut |_| Ok(()),
