@@ -68,12 +68,57 @@ impl ImageSource {
     }
 }
 
-/// Decodes an image file to 8-bit RGB; the error names the file.
+/// Decodes an image file to 8-bit RGB; the error names the file. A JPEG file that is cut off
+/// (an interrupted copy or download) is an error too: the decoder would fill its missing part
+/// with grey instead of failing.
 pub fn load_rgb(path: &Path) -> Result<RgbImage> {
     let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
+    if bytes.starts_with(&JPEG_SOI) && !jpeg_is_complete(&bytes) {
+        return Err(DataError::invalid(
+            path,
+            "truncated JPEG: the file ends before its end-of-image marker",
+        ));
+    }
     let image = image::load_from_memory(&bytes)
         .map_err(|e| DataError::invalid(path, format!("cannot decode image: {e}")))?;
     Ok(image.into_rgb8())
+}
+
+/// JPEG start-of-image marker (ITU-T T.81, Table B.1).
+const JPEG_SOI: [u8; 2] = [0xFF, 0xD8];
+
+/// Whether a JPEG stream reaches its end-of-image marker (ITU-T T.81, B.1.1): the walk steps
+/// over each marker segment by its length, so metadata and embedded thumbnails are not read as
+/// markers, and searches the entropy-coded data after a start of scan for the next marker (an
+/// `FF` there is followed by a stuffed `00` or is a restart marker). Whatever follows the end of
+/// the image is not looked at.
+fn jpeg_is_complete(bytes: &[u8]) -> bool {
+    const EOI: u8 = 0xD9;
+    let mut at = JPEG_SOI.len();
+    while let Some(marker) = next_marker(bytes, at) {
+        at = marker + 2;
+        match bytes[marker + 1] {
+            EOI => return true,
+            // Markers without a segment: TEM and the restarts.
+            0x01 | 0xD0..=0xD7 => {}
+            // A segment, its length first. After a start of scan's header the entropy-coded
+            // data follows, in which the search goes on.
+            _ => {
+                let Some(length) = bytes.get(at..at + 2) else {
+                    return false;
+                };
+                at += usize::from(u16::from_be_bytes([length[0], length[1]]));
+            }
+        }
+    }
+    false
+}
+
+/// Position of the next marker at or after `from`: an `FF` followed by a code that is neither a
+/// stuffed `00` nor another `FF` (fill bytes).
+fn next_marker(bytes: &[u8], from: usize) -> Option<usize> {
+    (from..bytes.len().saturating_sub(1))
+        .find(|&i| bytes[i] == 0xFF && !matches!(bytes[i + 1], 0x00 | 0xFF))
 }
 
 /// One frame of a sequence.
@@ -165,6 +210,44 @@ fn validate_annotations(annotations: &[Annotation]) -> std::result::Result<(), S
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A 64×32 gradient as JPEG bytes.
+    fn jpeg() -> Vec<u8> {
+        let image = RgbImage::from_fn(64, 32, |x, y| image::Rgb([4 * x as u8, 8 * y as u8, 90]));
+        let mut bytes = std::io::Cursor::new(Vec::new());
+        image
+            .write_to(&mut bytes, image::ImageFormat::Jpeg)
+            .unwrap();
+        bytes.into_inner()
+    }
+
+    #[test]
+    fn a_cut_off_jpeg_is_an_error_naming_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("000001.jpg");
+        let full = jpeg();
+        std::fs::write(&path, &full).unwrap();
+        assert_eq!(load_rgb(&path).unwrap().dimensions(), (64, 32));
+        // Data after the end of the image (some cameras append some) is no reason to refuse it.
+        std::fs::write(&path, [full.as_slice(), &[0, 0, 0xFF, 0xDA]].concat()).unwrap();
+        assert!(load_rgb(&path).is_ok());
+        // Nor are marker-like bytes in a metadata segment (an APP15 after the start of image).
+        let app = [0xFF, 0xEF, 0x00, 0x06, 0xFF, 0xDA, 0xFF, 0xD9];
+        let with_app = [&full[..2], &app, &full[2..]].concat();
+        assert!(jpeg_is_complete(&with_app));
+        assert!(!jpeg_is_complete(&with_app[..with_app.len() - 100]));
+        let cut = &full[..full.len() * 9 / 10];
+        // The decoder alone accepts the cut-off file: the check is what refuses it.
+        assert!(image::load_from_memory(cut).is_ok());
+        std::fs::write(&path, cut).unwrap();
+        let msg = load_rgb(&path).unwrap_err().to_string();
+        assert!(
+            msg.contains("000001.jpg") && msg.contains("truncated JPEG"),
+            "{msg}"
+        );
+        std::fs::write(&path, &full[..full.len() - 2]).unwrap();
+        assert!(load_rgb(&path).is_err());
+    }
 
     fn frame(annotations: Vec<Annotation>) -> Frame {
         let image = ImageSource::Memory(Arc::new(RgbImage::new(4, 2)));
