@@ -103,30 +103,13 @@ fn track_and_report(
 ) -> Result<()> {
     let started = Instant::now();
     let bar = progress_bar(frame_count(&input.sequences));
-    let mut branches = [0usize; 3];
-    let mut first_unreadable = None;
+    let mut tally = Tally::default();
     let mut observe = |e: &FrameEvent<'_>| -> omnitrack_infer::Result<()> {
         if e.index == 0 {
             bar.set_message(e.sequence.name.clone());
         }
         bar.inc(1);
-        if let Some(branch) = e.result.branch {
-            branches[match branch {
-                Branch::E2e => 0,
-                Branch::Tbd => 1,
-                Branch::Ensemble => 2,
-            }] += 1;
-        }
-        if let (Err(error), None) = (e.image, &first_unreadable) {
-            // `suspend`, not `println`: a hidden bar (stderr not a terminal) drops its lines.
-            bar.suspend(|| {
-                eprintln!(
-                    "warning: {error}; tracked as a frame in which nothing was seen (only the \
-                     first such frame is named)"
-                );
-            });
-            first_unreadable = Some(error.to_string());
-        }
+        tally.count(e, &bar);
         if visualize {
             visualize::write_event(out, e)?;
         }
@@ -150,17 +133,59 @@ fn track_and_report(
         frames as f64 / secs.max(1e-9),
         out.display()
     );
-    let unreadable: usize = written.iter().map(|w| w.unreadable_frames).sum();
-    if let Some(first) = first_unreadable {
-        println!(
-            "{unreadable} frame(s) could not be read and were tracked unseen; the first: {first}"
-        );
-    }
-    if options.mode == Mode::Auto {
-        let [e2e, tbd, ensemble] = branches;
-        println!("branches chosen: e2e {e2e}, tbd {tbd}, ensemble {ensemble} frames");
-    }
+    tally.print(options.mode);
     evaluate(input, out)
+}
+
+/// What the frames of a run add up to, for the lines after it.
+#[derive(Debug, Default)]
+struct Tally {
+    /// Frames per branch: E2E, TBD, ensemble.
+    branches: [usize; 3],
+    /// Frames whose image could not be read.
+    unreadable: usize,
+    /// The first of them.
+    first_unreadable: Option<String>,
+}
+
+impl Tally {
+    /// Counts frame `e`; names the first frame that could not be read as it happens.
+    fn count(&mut self, e: &FrameEvent<'_>, bar: &ProgressBar) {
+        if let Some(branch) = e.result.branch {
+            self.branches[match branch {
+                Branch::E2e => 0,
+                Branch::Tbd => 1,
+                Branch::Ensemble => 2,
+            }] += 1;
+        }
+        let Err(error) = e.image else {
+            return;
+        };
+        self.unreadable += 1;
+        if self.first_unreadable.is_none() {
+            // `suspend`, not `println`: a hidden bar (stderr not a terminal) drops its lines.
+            bar.suspend(|| {
+                eprintln!(
+                    "warning: {error}; tracked as a frame in which nothing was seen (only the \
+                     first such frame is named)"
+                );
+            });
+            self.first_unreadable = Some(error.to_string());
+        }
+    }
+
+    fn print(&self, mode: Mode) {
+        if let Some(first) = &self.first_unreadable {
+            println!(
+                "{} frame(s) could not be read and were tracked unseen; the first: {first}",
+                self.unreadable
+            );
+        }
+        if mode == Mode::Auto {
+            let [e2e, tbd, ensemble] = self.branches;
+            println!("branches chosen: e2e {e2e}, tbd {tbd}, ensemble {ensemble} frames");
+        }
+    }
 }
 
 /// The error that stopped tracking; for a frame that could not be read, with what was kept and
