@@ -99,8 +99,8 @@ fn jpeg_is_complete(bytes: &[u8]) -> bool {
         at = marker + 2;
         match bytes[marker + 1] {
             EOI => return true,
-            // Markers without a segment: TEM and the restarts.
-            0x01 | 0xD0..=0xD7 => {}
+            // Markers without a segment: TEM, the restarts and a start of image.
+            0x01 | 0xD0..=0xD8 => {}
             // A segment, its length first. After a start of scan's header the entropy-coded
             // data follows, in which the search goes on.
             _ => {
@@ -247,6 +247,18 @@ mod tests {
         );
         std::fs::write(&path, &full[..full.len() - 2]).unwrap();
         assert!(load_rgb(&path).is_err());
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn the_jpeg_walk_never_panics(
+            tail in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..300)
+        ) {
+            let bytes = [JPEG_SOI.as_slice(), &tail].concat();
+            // Only an end-of-image marker, `FF D9`, makes a stream complete.
+            let has_eoi = tail.windows(2).any(|w| w == [0xFF, 0xD9]);
+            proptest::prop_assert!(has_eoi || !jpeg_is_complete(&bytes));
+        }
     }
 
     fn frame(annotations: Vec<Annotation>) -> Frame {
