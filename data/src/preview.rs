@@ -38,16 +38,7 @@ pub fn contact_sheet(sequence: &Sequence, indices: &[usize]) -> Result<RgbImage>
                 format!("frame index {i} outside its {} frames", sequence.len()),
             )
         })?;
-        let mut image = frame.image.load()?;
-        if image.dimensions() != (w, h) {
-            let m = format!(
-                "frame {} is {}x{}, the sequence says {w}x{h}",
-                frame.number,
-                image.width(),
-                image.height()
-            );
-            return Err(DataError::invalid(&sequence.name, m));
-        }
+        let mut image = sequence.load_frame(frame)?;
         for a in &frame.annotations {
             draw_annotation(&mut image, a);
         }

@@ -151,6 +151,28 @@ pub struct Sequence {
 }
 
 impl Sequence {
+    /// The pixels of `frame`, one of this sequence's frames. They must have the sequence's size,
+    /// since its boxes are in those pixels: a missing, corrupt or wrong-size image is an error
+    /// naming the file (the sequence, for an image that is not from a file).
+    pub fn load_frame(&self, frame: &Frame) -> Result<RgbImage> {
+        let image = frame.image.load()?;
+        if image.dimensions() == (self.width, self.height) {
+            return Ok(image);
+        }
+        let m = format!(
+            "frame {} is {}x{}, the sequence is {}x{}",
+            frame.number,
+            image.width(),
+            image.height(),
+            self.width,
+            self.height
+        );
+        Err(match frame.image.path() {
+            Some(p) => DataError::invalid(p, m),
+            None => DataError::invalid(&self.name, m),
+        })
+    }
+
     /// Number of frames.
     pub fn len(&self) -> usize {
         self.frames.len()

@@ -306,29 +306,14 @@ impl FrameModel for GroundTruthModel {
     }
 }
 
-/// The frame's pixels, which must have the sequence's size (the boxes are in its pixels). Every
+/// The frame's pixels ([`Sequence::load_frame`]: they must have the sequence's size). Every
 /// error is an [`InferError::Frame`].
 fn load_frame(sequence: &Sequence, frame: &Frame) -> Result<RgbImage> {
-    let bad = |message| InferError::Frame {
+    sequence.load_frame(frame).map_err(|e| InferError::Frame {
         sequence: sequence.name.clone(),
         frame: frame.number,
-        message,
-    };
-    let image = frame.image.load().map_err(|e| bad(e.to_string()))?;
-    if image.dimensions() == (sequence.width, sequence.height) {
-        return Ok(image);
-    }
-    let origin = frame
-        .image
-        .path()
-        .map_or_else(String::new, |p| format!(" ({})", p.display()));
-    Err(bad(format!(
-        "image{origin} is {}x{}, the sequence is {}x{}",
-        image.width(),
-        image.height(),
-        sequence.width,
-        sequence.height
-    )))
+        message: e.to_string(),
+    })
 }
 
 #[cfg(test)]

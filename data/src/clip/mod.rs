@@ -257,35 +257,12 @@ pub(crate) fn prepare(
     frame: &Frame,
     config: &ClipConfig,
 ) -> Result<ClipFrame> {
-    let image = frame.image.load()?;
-    check_size(&image, sequence, frame.number, frame.image.path())?;
+    let image = sequence.load_frame(frame)?;
     Ok(ClipFrame {
         image: plan.image(&image)?,
         targets: plan.targets(&frame.annotations, config),
         number: frame.number,
         timestamp: frame.timestamp,
-    })
-}
-
-fn check_size(
-    image: &RgbImage,
-    sequence: &Sequence,
-    number: u32,
-    path: Option<&std::path::Path>,
-) -> Result<()> {
-    if image.dimensions() == (sequence.width, sequence.height) {
-        return Ok(());
-    }
-    let m = format!(
-        "frame {number} is {}x{}, the sequence is {}x{}",
-        image.width(),
-        image.height(),
-        sequence.width,
-        sequence.height
-    );
-    Err(match path {
-        Some(p) => DataError::invalid(p, m),
-        None => DataError::invalid(&sequence.name, m),
     })
 }
 
