@@ -40,7 +40,7 @@ enum Command {
 struct CheckArgs {
     #[command(flatten)]
     data: DataArgs,
-    /// Also decode every image, to find corrupt files (slower).
+    /// Also load every image as training does, to find corrupt or wrong-size files (slower).
     #[arg(long)]
     decode: bool,
 }
@@ -193,29 +193,17 @@ fn preview(args: &PreviewArgs) -> Result<()> {
     Ok(())
 }
 
-/// Decodes every frame of `sequence`; returns the number of bad images when skipping them,
-/// else fails on the first.
+/// Loads every frame of `sequence` as training and `infer` do (decoded, with the sequence's
+/// size); returns the number of bad images when skipping them, else fails on the first.
 fn decode_all(sequence: &omnitrack_data::sequence::Sequence, skip: bool) -> Result<usize> {
     let bar = progress_bar(sequence.len() as u64);
     bar.set_message(sequence.name.clone());
     let mut bad = 0;
     for frame in &sequence.frames {
-        match frame.image.load() {
-            Ok(image) if image.dimensions() == (sequence.width, sequence.height) => {}
-            Ok(image) => {
-                let (w, h) = image.dimensions();
-                let place = frame
-                    .image
-                    .path()
-                    .map_or_else(|| sequence.name.clone(), |p| p.display().to_string());
-                anyhow::bail!(
-                    "{place}: image is {w}x{h}, the sequence is {}x{}",
-                    sequence.width,
-                    sequence.height
-                );
-            }
+        match sequence.load_frame(frame) {
+            Ok(_) => {}
             Err(e) if skip => {
-                eprintln!("warning: {e}");
+                bar.suspend(|| eprintln!("warning: {e}"));
                 bad += 1;
             }
             Err(e) => return Err(e.into()),

@@ -102,3 +102,62 @@ fn bad_input_exits_non_zero_with_one_line() {
     assert_eq!(err.trim().lines().count(), 1, "{err}");
     assert!(err.contains("img1"), "{err}");
 }
+
+/// `check --decode` judges a frame as training and `infer` load it: one of another size than its
+/// sequence fails the check naming the file, or, with `--skip-bad-frames`, is counted as left out.
+#[test]
+fn check_decode_treats_a_wrong_size_frame_as_training_does() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("synth");
+    let made = data()
+        .args([
+            "synth",
+            "--sequences",
+            "1",
+            "--frames",
+            "4",
+            "--width",
+            "128",
+        ])
+        .args(["--height", "32", "--split", "test", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        made.status.success(),
+        "{}",
+        String::from_utf8_lossy(&made.stderr)
+    );
+    let frame = out.join("synth-test-0000/img1/000003.jpg");
+    image::RgbImage::new(10, 10).save(&frame).unwrap();
+    let check = |skip: bool| {
+        let mut c = data();
+        c.args(["check", "--decode", "--data"]).arg(&out);
+        if skip {
+            c.arg("--skip-bad-frames");
+        }
+        c.output().unwrap()
+    };
+
+    let failed = check(false);
+    assert!(!failed.status.success());
+    let err = String::from_utf8_lossy(&failed.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(
+        err.contains("000003.jpg") && err.contains("is 10x10, the sequence is 128x32"),
+        "{err}"
+    );
+
+    let skipped = check(true);
+    assert!(
+        skipped.status.success(),
+        "{}",
+        String::from_utf8_lossy(&skipped.stderr)
+    );
+    assert!(String::from_utf8_lossy(&skipped.stderr).contains("000003.jpg"));
+    let report = String::from_utf8_lossy(&skipped.stdout);
+    assert!(
+        report.contains("1 sequences, 1 bad items left out"),
+        "{report}"
+    );
+}
