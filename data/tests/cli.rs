@@ -1,10 +1,19 @@
 //! The `data` binary end to end: generate, check and preview a small synthetic data set, and
 //! fail with one clear line on bad input.
 
-use std::process::Command;
+use std::process::{Command, Output};
 
 fn data() -> Command {
     Command::new(env!("CARGO_BIN_EXE_data"))
+}
+
+/// Fails the test with the command's stderr unless it succeeded.
+fn assert_success(output: &Output) {
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
 }
 
 #[test]
@@ -31,11 +40,7 @@ fn synth_check_preview_round() {
         .arg("--preview")
         .output()
         .unwrap();
-    assert!(
-        status.status.success(),
-        "{}",
-        String::from_utf8_lossy(&status.stderr)
-    );
+    assert_success(&status);
     for seq in ["synth-test-0000", "synth-test-0001"] {
         assert!(out.join(seq).join("img1/000005.jpg").is_file());
         assert!(out.join(seq).join("gt/gt.txt").is_file());
@@ -48,11 +53,7 @@ fn synth_check_preview_round() {
         .arg("--decode")
         .output()
         .unwrap();
-    assert!(
-        check.status.success(),
-        "{}",
-        String::from_utf8_lossy(&check.stderr)
-    );
+    assert_success(&check);
     let report = String::from_utf8_lossy(&check.stdout);
     assert!(
         report.contains("synth-test-0001: 5 frames, 128x32") && report.contains("2 sequences"),
@@ -67,11 +68,7 @@ fn synth_check_preview_round() {
         .arg(&sheets)
         .output()
         .unwrap();
-    assert!(
-        preview.status.success(),
-        "{}",
-        String::from_utf8_lossy(&preview.stderr)
-    );
+    assert_success(&preview);
     assert!(sheets.join("synth-test-0000.png").is_file());
 }
 
@@ -123,11 +120,7 @@ fn check_decode_treats_a_wrong_size_frame_as_training_does() {
         .arg(&out)
         .output()
         .unwrap();
-    assert!(
-        made.status.success(),
-        "{}",
-        String::from_utf8_lossy(&made.stderr)
-    );
+    assert_success(&made);
     let frame = out.join("synth-test-0000/img1/000003.jpg");
     image::RgbImage::new(10, 10).save(&frame).unwrap();
     let check = |skip: bool| {
@@ -149,11 +142,7 @@ fn check_decode_treats_a_wrong_size_frame_as_training_does() {
     );
 
     let skipped = check(true);
-    assert!(
-        skipped.status.success(),
-        "{}",
-        String::from_utf8_lossy(&skipped.stderr)
-    );
+    assert_success(&skipped);
     assert!(String::from_utf8_lossy(&skipped.stderr).contains("000003.jpg"));
     let report = String::from_utf8_lossy(&skipped.stdout);
     assert!(
