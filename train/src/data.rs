@@ -1,5 +1,6 @@
 //! The training and validation sequences of a run.
 
+use std::fmt;
 use std::path::{Path, PathBuf};
 
 use omnitrack_data::clip::{ClipConfig, ClipFrame, prepare_frame};
@@ -28,9 +29,11 @@ pub struct RunData {
 
 impl RunData {
     /// Loads (or, for synthetic data, generates) the sequences; synthetic validation sequences
-    /// are written to `<run>/val-data/` once so they can be scored like any data set.
+    /// are written to `<run>/val-data/` once so they can be scored like any data set. Training
+    /// sequences that hold no ground-truth box are an error naming the data set: a network
+    /// trained on them would learn to find nothing.
     pub fn prepare(source: &DataSource, run_dir: &Path) -> Result<Self> {
-        match source {
+        let data = match source {
             DataSource::Synthetic {
                 train,
                 val,
@@ -38,7 +41,33 @@ impl RunData {
                 seed,
             } => synthetic(*train, *val, *frames, *seed, run_dir),
             DataSource::Dir { path, format, val } => on_disk(path, format, val),
+        }?;
+        let place = match source {
+            DataSource::Synthetic { .. } => "synthetic data".to_string(),
+            DataSource::Dir { path, .. } => path.display().to_string(),
+        };
+        let train = SplitSize::of(&data.train);
+        if train.sequences == 0 {
+            return Err(TrainError::InvalidInput(format!(
+                "{place}: no training sequence to learn from"
+            )));
         }
+        if train.boxes == 0 {
+            return Err(TrainError::InvalidInput(format!(
+                "{place}: the training sequences ({train}) hold no ground-truth box to learn from"
+            )));
+        }
+        Ok(data)
+    }
+
+    /// How much the run trains on.
+    pub fn train_size(&self) -> SplitSize {
+        SplitSize::of(&self.train)
+    }
+
+    /// How much the run validates on.
+    pub fn val_size(&self) -> SplitSize {
+        SplitSize::of(&self.val)
     }
 
     /// `n` training frames spread evenly over all training sequences (or every frame when there
@@ -55,6 +84,37 @@ impl RunData {
             let frame = frames[i * frames.len() / n];
             Ok(prepare_frame(&frame.image.load()?, &[], config)?)
         })
+    }
+}
+
+/// Sequences, frames and ground-truth boxes of one side of a run's data.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SplitSize {
+    /// Number of sequences.
+    pub sequences: usize,
+    /// Frames over all of them.
+    pub frames: usize,
+    /// Ground-truth boxes over all of them.
+    pub boxes: usize,
+}
+
+impl SplitSize {
+    fn of(sequences: &[Sequence]) -> Self {
+        Self {
+            sequences: sequences.len(),
+            frames: sequences.iter().map(Sequence::len).sum(),
+            boxes: sequences.iter().map(Sequence::annotation_count).sum(),
+        }
+    }
+}
+
+impl fmt::Display for SplitSize {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "{} sequence(s), {} frames, {} boxes",
+            self.sequences, self.frames, self.boxes
+        )
     }
 }
 
@@ -124,4 +184,70 @@ fn default_validation(format: Format, names: &[String]) -> Vec<String> {
 fn read(root: &Path, format: Format, names: &[String]) -> Result<Vec<Sequence>> {
     let loaded = read_dataset(root, format, Some(names), &ReadOptions::default())?;
     Ok(loaded.into_iter().map(|l| l.sequence).collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two synthetic training-split sequences of 4 frames under `root`; returns their names.
+    fn two_sequences(root: &Path) -> Vec<String> {
+        let config = SynthConfig {
+            frames: 4,
+            ..SynthConfig::default()
+        };
+        (0..2)
+            .map(|i| {
+                let s = SynthSequence::for_split(&config, 7, SynthSplit::Train, i).unwrap();
+                s.write_mot(&root.join(s.name()), &|_| {}).unwrap();
+                s.name().to_string()
+            })
+            .collect()
+    }
+
+    fn source(root: &Path, val: &str) -> DataSource {
+        DataSource::Dir {
+            path: root.to_path_buf(),
+            format: "mot".into(),
+            val: vec![val.to_string()],
+        }
+    }
+
+    fn gt_lines(root: &Path, name: &str) -> usize {
+        let gt = std::fs::read_to_string(root.join(name).join("gt/gt.txt")).unwrap();
+        gt.lines().filter(|l| !l.trim().is_empty()).count()
+    }
+
+    #[test]
+    fn sizes_count_the_sequences_frames_and_boxes_of_each_side() {
+        let dir = tempfile::tempdir().unwrap();
+        let names = two_sequences(dir.path());
+        let data = RunData::prepare(&source(dir.path(), &names[1]), dir.path()).unwrap();
+        let (train, val) = (data.train_size(), data.val_size());
+        assert_eq!((train.sequences, train.frames), (1, 4));
+        assert_eq!(train.boxes, gt_lines(dir.path(), &names[0]));
+        assert_eq!(val.boxes, gt_lines(dir.path(), &names[1]));
+        assert!(train.boxes > 0 && val.boxes > 0);
+        assert_eq!(
+            train.to_string(),
+            format!("1 sequence(s), 4 frames, {} boxes", train.boxes)
+        );
+    }
+
+    #[test]
+    fn training_sequences_without_a_box_are_refused_naming_the_data_set() {
+        let dir = tempfile::tempdir().unwrap();
+        let names = two_sequences(dir.path());
+        std::fs::write(dir.path().join(&names[0]).join("gt/gt.txt"), "").unwrap();
+        let err = RunData::prepare(&source(dir.path(), &names[1]), dir.path()).unwrap_err();
+        let msg = err.to_string();
+        assert!(
+            msg.contains(&dir.path().display().to_string())
+                && msg.contains("1 sequence(s), 4 frames, 0 boxes")
+                && msg.contains("no ground-truth box"),
+            "{msg}"
+        );
+        // Validating on the empty sequence instead, the run can train.
+        assert!(RunData::prepare(&source(dir.path(), &names[0]), dir.path()).is_ok());
+    }
 }

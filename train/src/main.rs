@@ -41,8 +41,8 @@ struct Cli {
     /// last sequence).
     #[arg(long, value_delimiter = ',')]
     val: Vec<String>,
-    /// Synthetic data: training sequences.
-    #[arg(long, default_value_t = 8)]
+    /// Synthetic data: training sequences (at least 1).
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u32).range(1..))]
     train_sequences: u32,
     /// Synthetic data: held-out validation sequences (0: no validation).
     #[arg(long, default_value_t = 2)]
@@ -141,8 +141,14 @@ fn run(cli: Cli) -> Result<()> {
         config.init = Some(found.path);
     }
     let device = Default::default();
-    println!("run folder: {}", run_dir.display());
     let trainer = Trainer::<Backend>::new(config, &run_dir, cli.resume, device)?;
+    let data = trainer.data();
+    println!("run folder: {}", run_dir.display());
+    println!(
+        "training on {}; validating on {}",
+        data.train_size(),
+        data.val_size()
+    );
     let mut progress = Bar::new(cli.quiet);
     let summary = trainer.run(&mut progress)?;
     progress.bar.finish_and_clear();

@@ -120,12 +120,15 @@ where
             let record = init_network::<B>(&config, init, &model, &device)?;
             model = model.load_record(record);
         }
-        // After the checks above, so that a refused start leaves no empty run folder.
+        // After the checks above, so that a refused start leaves no empty run folder; for the
+        // same reason a new folder goes again when its data are refused.
+        let new_folder = !run_dir.exists();
         std::fs::create_dir_all(run_dir).map_err(|e| TrainError::io(run_dir, e))?;
-        let data = RunData::prepare(&config.data, run_dir)?;
-        if data.train.is_empty() {
-            return Err(TrainError::InvalidInput("no training sequence".into()));
-        }
+        let data = RunData::prepare(&config.data, run_dir).inspect_err(|_| {
+            if new_folder {
+                let _ = std::fs::remove_dir_all(run_dir);
+            }
+        })?;
         if let (Budget::Epochs(epochs), false) = (config.budget, resume) {
             let frames: usize = data.train.iter().map(|s| s.len()).sum();
             let total = (epochs * (frames / config.clip_len.max(1)) as u64)
@@ -158,6 +161,11 @@ where
             seconds_before,
             last_validation: None,
         })
+    }
+
+    /// The sequences the run trains and validates on.
+    pub fn data(&self) -> &RunData {
+        &self.data
     }
 
     /// Trains until the budget is spent, validating and checkpointing on the way, and ends with

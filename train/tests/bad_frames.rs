@@ -1,5 +1,6 @@
-//! A training frame that cannot be read stops the run with a checkpoint of the steps done, and
-//! the run resumes from there, leaving such clips out with `skip_bad_frames`.
+//! Bad training data: a frame that cannot be read stops the run with a checkpoint of the steps
+//! done, and the run resumes from there, leaving such clips out with `skip_bad_frames`; training
+//! sequences with no box are refused before anything is written.
 
 mod common;
 
@@ -61,4 +62,24 @@ fn an_unreadable_frame_stops_the_run_with_its_steps_saved_and_it_resumes() {
         "{:?}",
         notes.0
     );
+}
+
+#[test]
+fn training_data_without_a_box_is_refused_and_leaves_no_run_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, run) = (dir.path().join("data"), dir.path().join("run"));
+    let names = synthetic_on_disk(&data, 2, 4);
+    std::fs::write(data.join(&names[0]).join("gt/gt.txt"), "").unwrap();
+    let mut config = tiny_config(4);
+    config.data = on_disk(&data, &names[1]);
+
+    let Err(err) = Trainer::<B>::new(config, &run, false, Default::default()) else {
+        panic!("a run on training sequences without a box started");
+    };
+    let msg = err.to_string();
+    assert!(
+        msg.contains(&data.display().to_string()) && msg.contains("no ground-truth box"),
+        "{msg}"
+    );
+    assert!(!run.exists(), "the refused run left {}", run.display());
 }
