@@ -141,7 +141,12 @@ fn run(cli: Cli) -> Result<()> {
         config.init = Some(found.path);
     }
     let device = Default::default();
-    let trainer = Trainer::<Backend>::new(config, &run_dir, cli.resume, device)?;
+    let trainer = Trainer::<Backend>::new(config, &run_dir, cli.resume, device);
+    // A resumed run reads the data set its state records, which the command line does not name.
+    let trainer = match cli.resume {
+        true => trainer.with_context(|| format!("cannot resume {}", run_dir.display()))?,
+        false => trainer?,
+    };
     let data = trainer.data();
     println!("run folder: {}", run_dir.display());
     println!(

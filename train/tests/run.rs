@@ -1,6 +1,9 @@
 //! The `train` binary end to end on the tiny preset: a run killed (SIGKILL) after a checkpoint
 //! and resumed with `--resume` continues exactly, and a diverging run stops on non-finite losses
-//! with a clear message and its last checkpoint intact.
+//! with a clear message and its last checkpoint intact; a resume whose data set has gone names
+//! the run and the data set's folder.
+
+mod common;
 
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -169,4 +172,40 @@ fn a_validated_run_keeps_its_best_network_for_inference() {
     let latest_top = rows.iter().filter(|r| r.1 == top).map(|r| r.0).max();
     assert_eq!(state["best"]["step"].as_u64(), latest_top);
     assert_eq!(state["best"]["hota"].as_f64(), Some(top));
+}
+
+#[test]
+fn a_resume_whose_data_set_is_gone_names_the_run_and_the_data_set() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, run) = (dir.path().join("data"), dir.path().join("run"));
+    common::synthetic_on_disk(&data, 2, 6);
+    let first = Command::new(env!("CARGO_BIN_EXE_train"))
+        .args(["--preset", "tiny", "--max-steps", "1", "--quiet", "--data"])
+        .arg(&data)
+        .arg("--out")
+        .arg(&run)
+        .output()
+        .unwrap();
+    assert!(
+        first.status.success(),
+        "{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
+    std::fs::rename(&data, dir.path().join("moved")).unwrap();
+
+    let resumed = Command::new(env!("CARGO_BIN_EXE_train"))
+        .args(["--resume", "--max-steps", "2", "--quiet", "--out"])
+        .arg(&run)
+        .output()
+        .unwrap();
+    assert!(!resumed.status.success());
+    let err = String::from_utf8_lossy(&resumed.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    let expected = format!("cannot resume {}: {}", run.display(), data.display());
+    assert!(err.contains(&expected), "{err}");
+    assert_eq!(
+        checkpoint_step(&run),
+        Some(1),
+        "the checkpoint is untouched"
+    );
 }
