@@ -63,8 +63,13 @@ pub struct Job {
 
 /// Evaluates every sequence of `gt_root` against the results in `pred_dir`.
 pub fn evaluate_dirs(gt_root: &Path, pred_dir: &Path, opts: &Options) -> Result<Evaluation> {
-    let jobs = discover(gt_root, pred_dir, opts)?;
-    let results = run_parallel(&jobs, opts.threads, |job| {
+    evaluate_jobs(&discover(gt_root, pred_dir, opts)?, opts)
+}
+
+/// Evaluates the sequences [`discover`] found; a job without a result file scores as an empty
+/// tracker output.
+pub fn evaluate_jobs(jobs: &[Job], opts: &Options) -> Result<Evaluation> {
+    let results = run_parallel(jobs, opts.threads, |job| {
         let (input, preproc) = load(job, opts)?;
         SequenceResult::evaluate(&SeqData::build(&input, preproc)?)
     });

@@ -1,12 +1,13 @@
 //! `eval`: scores tracker results against ground truth with HOTA, CLEAR, Identity (as
 //! TrackEval) and OSPA(2) (as the JRDB toolkit).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, bail};
 use clap::{Parser, ValueEnum};
-use omnitrack_eval::{Format, Options, PairedComparison, Preproc, evaluate_dirs};
+use omnitrack_eval::loader::{discover, evaluate_jobs};
+use omnitrack_eval::{Evaluation, Format, Options, PairedComparison, Preproc};
 
 /// Scores multi-object tracking results: HOTA, DetA, AssA, LocA, MOTA, MOTP, IDF1, … exactly as
 /// TrackEval computes them, and OSPA(2) as the JRDB toolkit does.
@@ -91,7 +92,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         seqs: args.seqs,
         threads,
     };
-    let evaluation = evaluate_dirs(&args.gt, &args.pred, &opts)?;
+    let evaluation = evaluate(&args.gt, &args.pred, &opts)?;
     if let Some(path) = &args.json {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir)
@@ -102,7 +103,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     }
     let comparison = match &args.baseline {
         Some(dir) => {
-            let baseline = evaluate_dirs(&args.gt, dir, &opts)
+            let baseline = evaluate(&args.gt, dir, &opts)
                 .with_context(|| format!("--baseline {}", dir.display()))?;
             Some(PairedComparison::new(&evaluation, &baseline)?)
         }
@@ -115,6 +116,29 @@ fn run(args: Args) -> anyhow::Result<()> {
         print!("{}", c.table());
     }
     Ok(())
+}
+
+/// Scores `pred` against `gt`, with a warning when sequences have no result file: they score as
+/// empty outputs, which is right for a tracker that found nothing and wrong for a forgotten file.
+fn evaluate(gt: &Path, pred: &Path, opts: &Options) -> anyhow::Result<Evaluation> {
+    let jobs = discover(gt, pred, opts)?;
+    let evaluation = evaluate_jobs(&jobs, opts)?;
+    // After the evaluation, so that a failing run still ends with its one error line.
+    let missing: Vec<&str> = jobs
+        .iter()
+        .filter(|j| !j.pred.exists())
+        .map(|j| j.name.as_str())
+        .collect();
+    if let Some(first) = missing.first() {
+        eprintln!(
+            "eval: warning: {}: no result file for {} of {} sequence(s) (first: {first}.txt); \
+             scored as empty tracker outputs",
+            pred.display(),
+            missing.len(),
+            jobs.len()
+        );
+    }
+    Ok(evaluation)
 }
 
 fn main() -> ExitCode {

@@ -116,17 +116,21 @@ fn seqs_option_and_a_missing_result_file() {
         ],
     );
     assert!(out.status.success());
-    assert!(out.stdout.is_empty());
+    assert!(out.stdout.is_empty() && out.stderr.is_empty());
     let doc: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(pred.join("../m.json")).unwrap()).unwrap();
     assert_eq!(doc.as_object().unwrap().len(), 2);
     std::fs::remove_file(pred.join("TUD-Stadtmitte.txt")).unwrap();
     let json = pred.join("../n.json");
     let out = run(&gt, &pred, &["--json", json.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    // Scored, but with a warning: a forgotten file and a tracker that found nothing look alike.
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
     assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+        err.contains(&format!("{}: no result file for 1 of 2", pred.display()))
+            && err.contains("TUD-Stadtmitte.txt"),
+        "{err}"
     );
     let doc: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
