@@ -108,13 +108,28 @@ fn run_parallel<T: Send>(jobs: &[Job], threads: usize, f: impl Fn(&Job) -> T + S
 /// Lists the sequences to evaluate and checks the result folder: every `<name>.txt` in it must
 /// belong to a ground-truth sequence.
 pub fn discover(gt_root: &Path, pred_dir: &Path, opts: &Options) -> Result<Vec<Job>> {
-    let mut all = match opts.format {
+    let all = gt_sequences(gt_root, opts.format)?;
+    check_results(pred_dir, &all)?;
+    jobs(gt_root, pred_dir, &all, opts)
+}
+
+/// Lists the sequences `opts` selects, as [`discover`] does, but leaves alone what else the
+/// result folder holds: for a tracker whose output folder also has results of sequences
+/// without ground truth.
+pub fn discover_selected(gt_root: &Path, pred_dir: &Path, opts: &Options) -> Result<Vec<Job>> {
+    let all = gt_sequences(gt_root, opts.format)?;
+    jobs(gt_root, pred_dir, &all, opts)
+}
+
+/// Every sequence of `gt_root` with its ground-truth file, by name; none is an error.
+fn gt_sequences(gt_root: &Path, format: Format) -> Result<Vec<(String, PathBuf)>> {
+    let mut all = match format {
         Format::Mot => mot_sequences(gt_root)?,
         Format::Jrdb => jrdb_sequences(gt_root)?,
     };
     all.sort();
     if all.is_empty() {
-        let want = match opts.format {
+        let want = match format {
             Format::Mot => "<seq>/gt/gt.txt",
             Format::Jrdb => "labels/labels_2d_stitched/<seq>.json",
         };
@@ -122,7 +137,16 @@ pub fn discover(gt_root: &Path, pred_dir: &Path, opts: &Options) -> Result<Vec<J
             DataError::invalid(gt_root, format!("no sequences found (expected {want})")).into(),
         );
     }
-    check_results(pred_dir, &all)?;
+    Ok(all)
+}
+
+/// The jobs of the sequences `opts` selects out of `all`.
+fn jobs(
+    gt_root: &Path,
+    pred_dir: &Path,
+    all: &[(String, PathBuf)],
+    opts: &Options,
+) -> Result<Vec<Job>> {
     let mut names: Vec<String> = if opts.seqs.is_empty() {
         all.iter().map(|(n, _)| n.clone()).collect()
     } else {

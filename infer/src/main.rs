@@ -16,6 +16,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use omnitrack_data::dataset::{self, Format, ReadOptions};
 use omnitrack_data::sequence::Sequence;
 use omnitrack_data::synth::{self, SynthConfig, SynthSequence, SynthSplit};
+use omnitrack_eval::loader;
 use omnitrack_infer::pipeline::{FrameEvent, TrackOptions};
 use omnitrack_infer::run_dir::{self, RUNS_DIR, SHIPPED_CHECKPOINT};
 use omnitrack_infer::{
@@ -270,24 +271,34 @@ fn frame_count(sequences: &[Sequence]) -> u64 {
     sequences.iter().map(|s| s.len() as u64).sum()
 }
 
-/// When every sequence has ground truth, prints the metrics table and writes
-/// `<out>/metrics.json`.
+/// Prints the metrics table of the sequences that have ground truth and writes
+/// `<out>/metrics.json`; says which sequences it leaves out for having none.
 fn evaluate(input: &Input, out: &Path) -> Result<()> {
-    if !input
+    let (scored, unscored): (Vec<&Sequence>, Vec<&Sequence>) = input
         .sequences
         .iter()
-        .all(|s| has_ground_truth(input, &s.name))
-    {
+        .partition(|s| has_ground_truth(input, &s.name));
+    if scored.is_empty() {
         println!("no ground truth: not evaluated");
         return Ok(());
+    }
+    if let Some(first) = unscored.first() {
+        println!(
+            "no ground truth for {} of {} sequence(s) (first: {}): the metrics cover the other {}",
+            unscored.len(),
+            input.sequences.len(),
+            first.name,
+            scored.len()
+        );
     }
     let options = omnitrack_eval::Options {
         format: input.format.into(),
         preproc: None,
-        seqs: input.sequences.iter().map(|s| s.name.clone()).collect(),
+        seqs: scored.iter().map(|s| s.name.clone()).collect(),
         threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
-    let evaluation = omnitrack_eval::evaluate_dirs(&input.root, out, &options)?;
+    let jobs = loader::discover_selected(&input.root, out, &options)?;
+    let evaluation = loader::evaluate_jobs(&jobs, &options)?;
     println!("{}", evaluation.table());
     let path = out.join("metrics.json");
     writer::write_atomic(&path, evaluation.to_json().as_bytes())?;
@@ -310,14 +321,19 @@ mod tests {
 
     /// A data-set root with one small synthetic sequence; returns its name.
     fn dataset(root: &Path) -> String {
+        add_sequence(root, 0)
+    }
+
+    /// Writes the small synthetic test sequence `index` under `root`; returns its name.
+    fn add_sequence(root: &Path, index: u32) -> String {
         let config = SynthConfig {
             width: 256,
             height: 64,
             frames: 10,
             ..SynthConfig::default()
         };
-        let seq =
-            SynthSequence::for_split(&config, synth::DEFAULT_SEED, SynthSplit::Test, 0).unwrap();
+        let seq = SynthSequence::for_split(&config, synth::DEFAULT_SEED, SynthSplit::Test, index)
+            .unwrap();
         seq.write_mot(&root.join(seq.name()), &|_| {}).unwrap();
         seq.name().to_string()
     }
@@ -370,6 +386,30 @@ mod tests {
         assert!(out.join(format!("{name}.txt")).is_file());
         assert!(!out.join("metrics.json").exists());
         assert!(!out.join("vis").exists());
+    }
+
+    #[test]
+    fn sequences_with_ground_truth_are_evaluated_without_those_lacking_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path().join("data");
+        let (with, without) = (add_sequence(&root, 0), add_sequence(&root, 1));
+        std::fs::remove_file(root.join(&without).join("gt").join("gt.txt")).unwrap();
+        let input = read_input(&root, Some(Format::Mot), &[]).unwrap();
+        let mut model = GroundTruthModel::new(&input.sequences, 0.0);
+        let out = dir.path().join("out");
+        let options = TrackOptions::new(Mode::Tbd);
+        track_and_report(&input, &mut model, &options, false, &out).unwrap();
+        assert!(out.join(format!("{without}.txt")).is_file());
+        let text = std::fs::read_to_string(out.join("metrics.json")).unwrap();
+        let metrics: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let mut keys: Vec<&str> = metrics
+            .as_object()
+            .unwrap()
+            .keys()
+            .map(|k| k.as_str())
+            .collect();
+        keys.sort_unstable();
+        assert_eq!(keys, ["COMBINED", with.as_str()]);
     }
 
     #[test]
