@@ -143,9 +143,10 @@ fn run(cli: Cli) -> Result<()> {
     let device = Default::default();
     let trainer = Trainer::<Backend>::new(config, &run_dir, cli.resume, device);
     // A resumed run reads the data set its state records, which the command line does not name.
-    let trainer = match cli.resume {
-        true => trainer.with_context(|| format!("cannot resume {}", run_dir.display()))?,
-        false => trainer?,
+    let trainer = if cli.resume {
+        trainer.with_context(|| format!("cannot resume {}", run_dir.display()))?
+    } else {
+        trainer?
     };
     let data = trainer.data();
     println!("run folder: {}", run_dir.display());
