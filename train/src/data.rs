@@ -70,6 +70,18 @@ impl RunData {
         SplitSize::of(&self.val)
     }
 
+    /// What a user should know before the run: validation sequences without a single box
+    /// score 0 at every validation, so they cannot pick the best network.
+    pub fn warning(&self) -> Option<String> {
+        let val = self.val_size();
+        (val.sequences > 0 && val.boxes == 0).then(|| {
+            format!(
+                "the validation sequences ({val}) hold no ground-truth box: every validation \
+                 scores 0, and best/ is the latest validated network"
+            )
+        })
+    }
+
     /// `n` training frames spread evenly over all training sequences (or every frame when there
     /// are fewer), each loaded and prepared as inference prepares it: extended, resized and
     /// normalised, without augmentation. For re-estimating the BatchNorm statistics.
@@ -232,6 +244,7 @@ mod tests {
             train.to_string(),
             format!("1 sequence(s), 4 frames, {} boxes", train.boxes)
         );
+        assert_eq!(data.warning(), None);
     }
 
     #[test]
@@ -247,7 +260,9 @@ mod tests {
                 && msg.contains("no ground-truth box"),
             "{msg}"
         );
-        // Validating on the empty sequence instead, the run can train.
-        assert!(RunData::prepare(&source(dir.path(), &names[0]), dir.path()).is_ok());
+        // Validating on the empty sequence instead, the run can train, with a warning.
+        let data = RunData::prepare(&source(dir.path(), &names[0]), dir.path()).unwrap();
+        let warning = data.warning().unwrap();
+        assert!(warning.contains("validation sequences (1 sequence(s), 4 frames, 0 boxes)"));
     }
 }

@@ -155,6 +155,9 @@ fn run(cli: Cli) -> Result<()> {
         data.train_size(),
         data.val_size()
     );
+    if let Some(warning) = data.warning() {
+        eprintln!("warning: {warning}");
+    }
     let mut progress = Bar::new(cli.quiet);
     let summary = trainer.run(&mut progress)?;
     progress.bar.finish_and_clear();
