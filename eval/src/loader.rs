@@ -61,6 +61,14 @@ pub struct Job {
     pub pred: PathBuf,
 }
 
+impl Job {
+    /// Whether the result file exists; without one the sequence scores as an empty tracker
+    /// output.
+    pub fn has_results(&self) -> bool {
+        self.pred.exists()
+    }
+}
+
 /// Evaluates every sequence of `gt_root` against the results in `pred_dir`.
 pub fn evaluate_dirs(gt_root: &Path, pred_dir: &Path, opts: &Options) -> Result<Evaluation> {
     evaluate_jobs(&discover(gt_root, pred_dir, opts)?, opts)
@@ -292,7 +300,7 @@ fn load_mot(job: &Job, preproc: Option<Preproc>) -> Result<(SeqInput, Preproc)> 
             row: i as u32,
         })
         .collect();
-    let trk = if job.pred.exists() {
+    let trk = if job.has_results() {
         let rows = mot::read_results(&job.pred)?;
         rows.iter()
             .enumerate()
@@ -359,7 +367,7 @@ fn load_jrdb(job: &Job) -> Result<(SeqInput, Preproc)> {
         0
     };
     let num_frames = frames.last().map_or(0, |f| f.frame + 1).max(images);
-    let trk = if job.pred.exists() {
+    let trk = if job.has_results() {
         let rows = jrdb::read_tracking(&job.pred)?;
         rows.iter()
             .enumerate()

@@ -126,7 +126,7 @@ fn evaluate(gt: &Path, pred: &Path, opts: &Options) -> anyhow::Result<Evaluation
     // After the evaluation, so that a failing run still ends with its one error line.
     let missing: Vec<&str> = jobs
         .iter()
-        .filter(|j| !j.pred.exists())
+        .filter(|j| !j.has_results())
         .map(|j| j.name.as_str())
         .collect();
     if let Some(first) = missing.first() {
