@@ -46,7 +46,7 @@ impl RunData {
             DataSource::Synthetic { .. } => "synthetic data".to_string(),
             DataSource::Dir { path, .. } => path.display().to_string(),
         };
-        let train = SplitSize::of(&data.train);
+        let train = data.train_size();
         if train.sequences == 0 {
             return Err(TrainError::InvalidInput(format!(
                 "{place}: no training sequence to learn from"

@@ -130,7 +130,7 @@ where
             }
         })?;
         if let (Budget::Epochs(epochs), false) = (config.budget, resume) {
-            let frames: usize = data.train.iter().map(|s| s.len()).sum();
+            let frames = data.train_size().frames;
             let total = (epochs * (frames / config.clip_len.max(1)) as u64)
                 .max(config.schedule.warmup_steps + 1);
             state.schedule = Schedule::new(config.schedule, total)?;
