@@ -1,4 +1,4 @@
-//! The Dual-Branch Adapter's controller (Alg. 1, line 11): which branch runs this frame.
+//! The Dual-Branch Adapter's controller (Alg. 1, line 9): which branch runs this frame.
 //!
 //! The paper favours E2E "when motion dynamics are stable and detection quality is high" and TBD
 //! "under target re-entry, partial occlusion, or appearance ambiguity", with the ensemble in
@@ -36,34 +36,8 @@
 //! ([`BranchController::interrupt`]). In an E2E frame of `auto`, births
 //! still need the ensemble's `e2e_birth_score` (see [`crate::ensemble`]).
 //!
-//! Since the ensemble takes E2E's output wherever both branches keep a tracklet, an E2E frame
-//! differs from an ensemble frame only where E2E alone keeps or starts a track, without TBD's
-//! motion gate or a supporting candidate. Sending every confident frame there cost HOTA on
-//! sequences nothing was chosen on; the strict rule sends few frames there. Measured with the
-//! shipped checkpoint on training-split sequences it was neither trained nor validated on
-//! (COMBINED HOTA; paired `auto` − `ensemble` per sequence, mean ± standard error):
-//!
-//! | rule | `synth-train-0040`…`0069` | `0070`…`0099` |
-//! |---|---|---|
-//! | these defaults | 57.32 (+0.03 ± 0.10) | 56.18 (+0.13 ± 0.11) |
-//! | E2E whenever `m ≥ 0.3` and `l = 0`, no streak (births at 0.7 too) | 58.11 (+0.88 ± 0.50) | 55.66 (−0.41 ± 0.38) |
-//! | `ensemble` | 57.30 | 56.08 |
-//!
-//! Rule 3 answers what the README's sequences at 5 frames/s showed (three times the displacement
-//! between frames of the 15 the network was trained at): E2E alone made 2.6 times the identity
-//! switches of compensated TBD, and the ensemble, which takes E2E's outputs, fell 2.5 HOTA
-//! behind that TBD. Its threshold was chosen on training-split sequences as above,
-//! `synth-train-0040`…`0051` made at 5 frames/s and with five times the camera motion (`data
-//! synth --fps 5` or `--motion 5`; `auto` − `auto` without rule 3, HOTA per sequence):
-//!
-//! | `fast_motion` | 5 frames/s | five times the motion |
-//! |---|---|---|
-//! | 0.08 | +3.32 ± 0.94 (1336 of 1800 frames TBD) | −0.18 ± 0.48 (333) |
-//! | 0.10 (the default) | +2.79 ± 0.69 (1034) | +0.16 ± 0.42 (194) |
-//! | 0.12 | +2.09 ± 0.81 (673) | +0.48 ± 0.36 (100) |
-//!
-//! At the default motion and frame rate the rule sends no frame to TBD. README ("Tracklet
-//! Management") has the test-split figures.
+//! Measured on tuning and test sequences: docs/results.md, "The strict `auto` rule on the tuning
+//! sets" and "The motion threshold"; docs/tracker.md explains the thresholds.
 
 use std::collections::VecDeque;
 use std::fmt;

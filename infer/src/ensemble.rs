@@ -21,12 +21,8 @@
 //!   tracklet born on a weak hallucinated candidate is kept alive by its track instance, whose
 //!   confidence grows on it.
 //!
-//! Each rule was measured on the held-out validation sequences with an earlier, weaker network
-//! (README, "Tracklet Management"): the union of both branches gave HOTA 40.6 with 1148 false
-//! positives; the support rule 42.8; the birth threshold 47.2 (337 false positives); preferring
-//! TBD's output 47.6. Without any E2E-only update (no recovery) it was 47.3. With the shipped
-//! network, whose track instances keep their targets better, preferring E2E's output raised the
-//! ensemble from 56.79 to 57.30 HOTA on 30 tuning sequences (`synth-train-0040`…`0069`).
+//! Each rule was measured: docs/results.md, "How the ensemble rules were chosen" and "The
+//! ensemble's output rule and the strict controller".
 
 use serde::{Deserialize, Serialize};
 

@@ -26,10 +26,12 @@ use crate::pipeline::FrameModel;
 use crate::tracklet::TrackState;
 use crate::tracklet_manager::LiveTracklet;
 
-/// The CPU backend of the binaries (DESIGN §2), or wgpu with the `wgpu` feature.
+/// The CPU backend of the binaries (docs/architecture.md, "Crates"), or wgpu with the `wgpu`
+/// feature.
 #[cfg(not(feature = "wgpu"))]
 pub type InferBackend = burn::backend::Flex;
-/// The CPU backend of the binaries (DESIGN §2), or wgpu with the `wgpu` feature.
+/// The CPU backend of the binaries (docs/architecture.md, "Crates"), or wgpu with the `wgpu`
+/// feature.
 #[cfg(feature = "wgpu")]
 pub type InferBackend = burn::backend::Wgpu;
 

@@ -4,12 +4,10 @@
 //!
 //! 0. With `compensate_rotation` (off by default), every prior first moves sideways by the
 //!    camera's turn as [`estimate_rotation`] reads it off the confident FlexiTrack outputs: the
-//!    constant-velocity prediction cannot know that a robot started or stopped turning. On 16
-//!    test-split sequences of the synthetic generator with five times the camera motion it
-//!    raised this branch from 41.9 to 44.8 HOTA, at 5 frames/s from 41.9 to 45.6; at the
-//!    default motion it moved it by +0.3 ± 0.3 per sequence, and the ensemble by −0.2 ± 0.3
-//!    (README, "Faster turns and lower frame rates"). The TBD frames of `auto` compensate
-//!    regardless (`controller.compensate_rotation`, see [`crate::branch_controller`]).
+//!    constant-velocity prediction cannot know that a robot started or stopped turning
+//!    (measured: docs/results.md, "Faster turns and lower frame rates"). The TBD frames of
+//!    `auto` compensate regardless (`controller.compensate_rotation`, see
+//!    [`crate::branch_controller`]).
 //! 1. Detections: outputs scoring above `low_thresh`, duplicates (wrap-aware IoU ≥ the
 //!    duplicate threshold) suppressed by score, since a FlexiTrack output and a candidate often
 //!    fire on the same object. High: score > `high_thresh`; low: the rest.

@@ -1,4 +1,4 @@
-//! The feedback loop between frames (paper Fig. 2): the decoder embeddings of frame t's
+//! The feedback loop between frames (paper Fig. 3): the decoder embeddings of frame t's
 //! tracklets are written to the ExpertTrack Memory, whose read-out becomes the content of
 //! frame t+1's FlexiTrack instances. One type serves training and inference.
 

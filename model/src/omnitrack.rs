@@ -1,4 +1,4 @@
-//! The OmniTrack++ network (paper Fig. 2, Sec. 3): backbone → DynamicSSM on S4 → projected
+//! The OmniTrack++ network (paper Fig. 3, Sec. 3): backbone → DynamicSSM on S4 → projected
 //! S3/S4/S5 → deformable encoder → learnable instances (query selection) + FlexiTrack instances
 //! (+ denoising instances in training) → deformable decoder; the ExpertTrack Memory turns the
 //! decoder's track embeddings into the next frame's FlexiTrack contents.

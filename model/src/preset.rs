@@ -1,6 +1,6 @@
-//! The three network presets (DESIGN §4.6): `tiny` for tests, `small` for training on a CPU, and
-//! `paper`, the configuration of the paper's Sec. 5.1 (ResNet-50, 6 + 6 layers, d_model 256,
-//! 300 learnable instances, 8 heads, 4 points, d_state 16, expand 2).
+//! The three network presets (docs/architecture.md, "Presets"): `tiny` for tests, `small` for
+//! training on a CPU, and `paper`, the configuration of the paper's Sec. 5.1 (ResNet-50, 6 + 6
+//! layers, d_model 256, 300 learnable instances, 8 heads, 4 points, d_state 16, expand 2).
 
 use std::fmt;
 use std::str::FromStr;

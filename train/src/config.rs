@@ -110,7 +110,7 @@ impl TrainConfig {
     pub fn for_preset(preset: Preset) -> Self {
         let model = preset.config();
         // Small: two-frame clips give more optimizer steps in a CPU budget, and 1e-3 reached a
-        // lower loss than 2e-4 in 25 minutes (README, "Training").
+        // lower loss than 2e-4 in 25 minutes (docs/results.md, "Training").
         let (clip_len, lr) = match preset {
             Preset::Tiny => (2, 2e-4),
             Preset::Small => (2, 1e-3),

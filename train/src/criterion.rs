@@ -1,8 +1,9 @@
-//! The training loss of one frame (DESIGN §5): per decoder layer, the learnable instances are
-//! Hungarian-matched to all ground truth, each FlexiTrack instance is supervised by the object
-//! with its identity (background once the object is gone) and each denoising instance by the
-//! object it was made from; the encoder's dense proposals get a one-to-many matched loss. All
-//! terms are focal + L1 + GIoU, normalised by their number of targets and summed over layers.
+//! The training loss of one frame (docs/architecture.md, "One frame"): per decoder layer, the
+//! learnable instances are Hungarian-matched to all ground truth, each FlexiTrack instance is
+//! supervised by the object with its identity (background once the object is gone) and each
+//! denoising instance by the object it was made from; the encoder's dense proposals get a
+//! one-to-many matched loss. All terms are focal + L1 + GIoU, normalised by their number of targets
+//! and summed over layers.
 
 use burn::prelude::*;
 use burn::tensor::activation::sigmoid;

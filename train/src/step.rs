@@ -1,5 +1,6 @@
-//! One training clip through the network (DESIGN §5): frames in order, frame t's matched
-//! outputs becoming frame t+1's FlexiTrack instances through the ExpertTrack Memory.
+//! One training clip through the network (docs/architecture.md, "One frame"): frames in order,
+//! frame t's matched outputs becoming frame t+1's FlexiTrack instances through the ExpertTrack
+//! Memory.
 //!
 //! Where the graph is cut: anchors carried to the next frame are detached (a box prior, as in
 //! the reference); the embeddings are not, so a frame's loss reaches the memory and the earlier

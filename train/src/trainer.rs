@@ -1,5 +1,6 @@
-//! The training loop (DESIGN §5): clips in order from the seeded clip loader, one AdamW update
-//! per clip, checkpoints, logs, periodic validation and the wall-clock budget.
+//! The training loop (docs/architecture.md, "One frame"): clips in order from the seeded clip
+//! loader, one AdamW update per clip, checkpoints, logs, periodic validation and the wall-clock
+//! budget.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

@@ -7,7 +7,7 @@
 //! per-element strided path. Here every per-channel quantity is a `[N · C, 1]` column beside
 //! contiguous `[N · C, H · W]` rows: the row-broadcast kernels run, and the normalisation is one
 //! multiply and one add with a per-channel scale and shift folded on the small tensors. With
-//! this the small preset's training step on Flex is 12 % faster (README, "Training").
+//! this the small preset's training step on Flex is 12 % faster (docs/results.md, "Training").
 
 use burn::nn::BatchNorm;
 use burn::prelude::*;

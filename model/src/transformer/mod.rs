@@ -1,8 +1,8 @@
-//! The multi-scale deformable transformer of the network (DESIGN §4.3–4.4; Deformable DETR,
-//! Zhu et al. 2021, with DAB-DETR box queries, Liu et al. 2022): bilinear sampling with PyTorch
-//! `grid_sample` semantics, multi-scale deformable attention, sine position embeddings, a
-//! post-norm encoder over the projected S3/S4/S5 levels and a post-norm decoder with per-layer
-//! heads and iterative box refinement.
+//! The multi-scale deformable transformer of the network (docs/architecture.md, "Fig. 3, the
+//! pipeline"; Deformable DETR, Zhu et al. 2021, with DAB-DETR box queries, Liu et al. 2022):
+//! bilinear sampling with PyTorch `grid_sample` semantics, multi-scale deformable attention, sine
+//! position embeddings, a post-norm encoder over the projected S3/S4/S5 levels and a post-norm
+//! decoder with per-layer heads and iterative box refinement.
 
 pub mod decoder;
 pub mod deformable_attention;
