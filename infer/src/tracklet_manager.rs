@@ -78,6 +78,9 @@ impl ManagerConfig {
             message,
         };
         let text = std::fs::read_to_string(path).map_err(|e| InferError::io(path, &e))?;
+        let tree: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| fail(e.to_string()))?;
+        refuse_arrays(&tree, "").map_err(fail)?;
         let config: Self = serde_json::from_str(&text).map_err(|e| fail(e.to_string()))?;
         config.validate().map_err(|e| fail(e.to_string()))?;
         Ok(config)
@@ -95,6 +98,32 @@ impl ManagerConfig {
         self.controller.validate()
     }
 }
+
+/// Refuses a JSON array anywhere in the tree below the dotted field path `at` ("" for the
+/// whole file). Serde reads a struct from an array by position, so `[0.5, 100]` would set
+/// `duplicate_iou` and `max_tracklets` without naming them; no field of the configuration is
+/// a list, so an array is always a mistake.
+fn refuse_arrays(value: &serde_json::Value, at: &str) -> std::result::Result<(), String> {
+    match value {
+        serde_json::Value::Array(_) if at.is_empty() => {
+            Err(format!("the configuration is an array; {NAMED_FIELDS}"))
+        }
+        serde_json::Value::Array(_) => Err(format!("`{at}` is an array; {NAMED_FIELDS}")),
+        serde_json::Value::Object(fields) => fields.iter().try_for_each(|(name, v)| {
+            let path = if at.is_empty() {
+                name.clone()
+            } else {
+                format!("{at}.{name}")
+            };
+            refuse_arrays(v, &path)
+        }),
+        _ => Ok(()),
+    }
+}
+
+/// How a configuration names its values, for the errors of [`refuse_arrays`].
+const NAMED_FIELDS: &str =
+    "every section and threshold is named, e.g. {\"tbd\": {\"new_track_thresh\": 0.8}}";
 
 /// One output track of a frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -894,6 +923,12 @@ mod tests {
                 "unknown variant",
             ),
             ("{\"e2e\": ", "EOF"),
+            ("[0.5, 100, 0]", "the configuration is an array"),
+            ("{\"tbd\": [0.8, 0.3]}", "`tbd` is an array"),
+            (
+                "{\"tbd\": {\"high_thresh\": [0.8]}}",
+                "`tbd.high_thresh` is an array",
+            ),
         ] {
             std::fs::write(&path, text).unwrap();
             let e = ManagerConfig::from_json_file(&path)
