@@ -35,11 +35,18 @@ struct Panel<'a> {
     series: Vec<Series<'a>>,
 }
 
+/// The validation log keeps HOTA as a fraction (as `eval --json` does); the plot shows it in
+/// percent, as the README and `infer` print it.
+const PERCENT: f64 = 100.0;
+
 /// Draws `curves` into the SVG file `out`. Logs without rows give empty panels; a missing
 /// column is an error.
 pub fn plot_curves(out: &Path, curves: Curves<'_>) -> Result<()> {
     let loss = finite_points(curves.train, curves.loss_column, out)?;
-    let hota = finite_points(curves.validation, "HOTA", out)?;
+    let hota: Vec<(f64, f64)> = finite_points(curves.validation, "HOTA", out)?
+        .into_iter()
+        .map(|(step, h)| (step, h * PERCENT))
+        .collect();
     let panels = [
         Panel {
             title: "training loss",
@@ -59,7 +66,7 @@ pub fn plot_curves(out: &Path, curves: Curves<'_>) -> Result<()> {
         },
         Panel {
             title: "validation HOTA",
-            y_label: "HOTA",
+            y_label: "HOTA (%)",
             series: vec![Series {
                 name: "HOTA",
                 points: hota,
@@ -101,6 +108,7 @@ fn draw_panel<DB: DrawingBackend>(
     chart
         .configure_mesh()
         .x_desc("step")
+        .x_label_formatter(&|step| format!("{step:.0}"))
         .y_desc(panel.y_label)
         .draw()?;
     for series in &panel.series {
@@ -197,6 +205,23 @@ mod tests {
         text
     }
 
+    /// The texts of an SVG's `<text>` elements, trimmed.
+    fn text_labels(svg: &str) -> Vec<String> {
+        svg.split("<text")
+            .skip(1)
+            .filter_map(|t| {
+                Some(
+                    t.split_once('>')?
+                        .1
+                        .split_once("</text>")?
+                        .0
+                        .trim()
+                        .to_string(),
+                )
+            })
+            .collect()
+    }
+
     #[test]
     fn writes_both_panels() {
         let dir = tempfile::tempdir().unwrap();
@@ -204,13 +229,13 @@ mod tests {
         let train = table(
             &["lr", "loss"],
             &[
-                (1, &[1e-4, 3.0]),
-                (2, &[1e-4, f64::NAN]),
-                (3, &[1e-4, 2.0]),
-                (4, &[1e-4, 1.5]),
+                (100, &[1e-4, 3.0]),
+                (200, &[1e-4, f64::NAN]),
+                (300, &[1e-4, 2.0]),
+                (400, &[1e-4, 1.5]),
             ],
         );
-        let validation = table(&["HOTA"], &[(2, &[0.1]), (4, &[0.2])]);
+        let validation = table(&["HOTA"], &[(200, &[0.1]), (400, &[0.2])]);
         plot_curves(
             &out,
             Curves {
@@ -222,6 +247,20 @@ mod tests {
         .unwrap();
         let text = assert_svg(&out);
         assert!(text.contains("training loss") && text.contains("validation HOTA"));
+        // Steps are whole numbers, HOTA in percent (the fractions 0.1 and 0.2 as 10 and 20;
+        // the loss ticks stay below 3.1, the step ticks from 85 up).
+        let labels = text_labels(&text);
+        assert!(labels.iter().any(|l| l == "HOTA (%)"), "{labels:?}");
+        let ticks: Vec<f64> = labels.iter().filter_map(|l| l.parse().ok()).collect();
+        assert!(ticks.iter().any(|t| (9.5..=20.5).contains(t)), "{labels:?}");
+        let steps: Vec<&String> = labels
+            .iter()
+            .filter(|l| l.parse().is_ok_and(|t: f64| t > 50.0))
+            .collect();
+        assert!(
+            !steps.is_empty() && steps.iter().all(|l| !l.contains('.')),
+            "{labels:?}"
+        );
         assert!(text.contains("smoothed"));
         assert!(
             text.matches("<polyline").count() >= 3,
