@@ -4,7 +4,7 @@
 //!
 //! The frames are a synthetic test sequence written to a temporary folder as JPEG, so the
 //! timing includes reading them from disk. The network is a trained checkpoint (`--checkpoint`,
-//! default `checkpoints/small-synth` when present) or, without one, a freshly initialised
+//! default the shipped `checkpoints/small-synth`, built in) or, with `--preset`, a freshly initialised
 //! preset: the cost per frame is the same, except that an untrained network keeps fewer
 //! tracklets alive, so fewer FlexiTrack instances.
 //!
@@ -14,7 +14,7 @@
 //! cargo bench -p infer --bench pipeline -- --preset tiny
 //! ```
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
 use omnitrack_data::clip::JRDB_EXTEND_FRACTION;
@@ -22,24 +22,20 @@ use omnitrack_data::dataset::ReadOptions;
 use omnitrack_data::dataset::mot::read_mot_sequence;
 use omnitrack_data::synth::{DEFAULT_SEED, SynthConfig, SynthSequence, SynthSplit};
 use omnitrack_infer::network::{InferBackend, NetworkTracker, load};
-use omnitrack_infer::{FrameModel, Mode, TrackOptions, track_sequence};
+use omnitrack_infer::run_dir::given_checkpoint;
+use omnitrack_infer::{FrameModel, Mode, ResolvedCheckpoint, TrackOptions, track_sequence};
 use omnitrack_model::preset::Preset;
 
-/// The shipped checkpoint, relative to the workspace root.
-const SHIPPED: &str = "checkpoints/small-synth";
-
 struct Options {
-    checkpoint: Option<PathBuf>,
+    checkpoint: Option<ResolvedCheckpoint>,
     preset: Preset,
     frames: usize,
     mode: Mode,
 }
 
 fn parse() -> Result<Options, String> {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let shipped = root.join(SHIPPED);
     let mut o = Options {
-        checkpoint: shipped.join("state.json").exists().then_some(shipped),
+        checkpoint: Some(ResolvedCheckpoint::Shipped),
         preset: Preset::Small,
         frames: 60,
         mode: Mode::Auto,
@@ -52,7 +48,10 @@ fn parse() -> Result<Options, String> {
     for pair in args.chunks(2) {
         let value = pair.get(1).ok_or(format!("{} needs a value", pair[0]))?;
         match pair[0].as_str() {
-            "--checkpoint" => o.checkpoint = Some(PathBuf::from(value)),
+            "--checkpoint" => {
+                let dir = given_checkpoint(&PathBuf::from(value)).map_err(|e| e.to_string())?;
+                o.checkpoint = Some(ResolvedCheckpoint::Given(dir));
+            }
             "--preset" => {
                 o.preset = value.parse().map_err(|e| format!("--preset: {e}"))?;
                 o.checkpoint = None;
@@ -67,9 +66,9 @@ fn parse() -> Result<Options, String> {
 
 fn model(o: &Options) -> Result<(Box<dyn FrameModel>, String), String> {
     match &o.checkpoint {
-        Some(dir) => Ok((
-            load(dir).map_err(|e| e.to_string())?,
-            dir.display().to_string(),
+        Some(checkpoint) => Ok((
+            load(checkpoint).map_err(|e| e.to_string())?,
+            checkpoint.to_string(),
         )),
         None => {
             let device = Default::default();

@@ -18,8 +18,8 @@ pub struct Cli {
     /// Checkpoint to run: a training run folder or a checkpoint folder (holding `state.json`).
     /// A run folder means its best-validation network (`best/`) when it has one, else its
     /// latest checkpoint (`checkpoint/`); name `<run>/checkpoint` for the latest. Default: the
-    /// newest run under `runs/` that has a checkpoint, else the shipped
-    /// `checkpoints/small-synth/`.
+    /// newest run under `runs/` that has a checkpoint, else the shipped network
+    /// (`checkpoints/small-synth/`, built into the binary, so found from any working folder).
     #[arg(long, value_name = "RUN_DIR")]
     pub checkpoint: Option<PathBuf>,
 
@@ -54,7 +54,8 @@ pub struct Cli {
 
     /// Tracklet Management thresholds as JSON (`ManagerConfig`: `e2e`, `tbd`, `ensemble`,
     /// `controller`, `lifecycle`, `kalman`, `duplicate_iou`, ...). Fields left out keep their
-    /// defaults, e.g. `{"tbd": {"new_track_thresh": 0.8}}`. Default: the built-in thresholds.
+    /// defaults, e.g. `{"tbd": {"new_track_thresh": 0.8}}`; every value is named (an array is
+    /// refused). Default: the built-in thresholds.
     #[arg(long, value_name = "FILE")]
     pub tracker_config: Option<PathBuf>,
 

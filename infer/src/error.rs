@@ -97,19 +97,6 @@ pub enum InferError {
         /// What is wrong with it.
         message: String,
     },
-    /// No checkpoint was given and none was found.
-    #[error(
-        "no trained checkpoint: no run under {} has checkpoint/state.json and {} does not exist; \
-         train one first with `cargo run --release -p train`",
-        runs.display(),
-        shipped.display()
-    )]
-    NoCheckpoint {
-        /// The runs folder that was searched.
-        runs: std::path::PathBuf,
-        /// The shipped checkpoint that was looked for.
-        shipped: std::path::PathBuf,
-    },
 }
 
 impl From<omnitrack_data::DataError> for InferError {

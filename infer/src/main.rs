@@ -18,7 +18,7 @@ use omnitrack_data::sequence::Sequence;
 use omnitrack_data::synth::{self, SynthConfig, SynthSequence, SynthSplit};
 use omnitrack_eval::loader;
 use omnitrack_infer::pipeline::{FrameEvent, TrackOptions};
-use omnitrack_infer::run_dir::{self, RUNS_DIR, SHIPPED_CHECKPOINT};
+use omnitrack_infer::run_dir::{self, RUNS_DIR};
 use omnitrack_infer::{
     Branch, FrameModel, InferError, ManagerConfig, Mode, network, track_dataset, visualize, writer,
 };
@@ -62,25 +62,19 @@ fn run(cli: &Cli) -> Result<()> {
         );
     }
     let runs = Path::new(RUNS_DIR);
-    let checkpoint = run_dir::resolve_checkpoint(
-        cli.checkpoint.as_deref(),
-        runs,
-        Path::new(SHIPPED_CHECKPOINT),
-    )?;
-    let mut model = network::load(&checkpoint.path)?;
+    let checkpoint = run_dir::resolve_checkpoint(cli.checkpoint.as_deref(), runs)?;
+    let mut model = network::load(&checkpoint)?;
     let out = cli
         .out
         .clone()
         .unwrap_or_else(|| run_dir::default_out_dir(runs));
-    std::fs::create_dir_all(&out).with_context(|| format!("{}: cannot create", out.display()))?;
+    writer::prepare_out_dir(&out).context("the output folder cannot be written")?;
     let input = match given {
         Some(input) => input,
         None => synthetic_input(&out.join(SYNTH_DIR), &cli.seqs)?,
     };
     eprintln!(
-        "checkpoint {} ({}), mode {}, {} sequence(s) from {}",
-        checkpoint.path.display(),
-        checkpoint.origin,
+        "checkpoint {checkpoint}, mode {}, {} sequence(s) from {}",
         cli.mode,
         input.sequences.len(),
         input.root.display()
@@ -135,7 +129,11 @@ fn track_and_report(
         out.display()
     );
     tally.print(options.mode);
-    evaluate(input, out)
+    evaluate(input, out)?;
+    if visualize {
+        println!("drawn frames in {}", visualize::vis_dir(out).display());
+    }
+    Ok(())
 }
 
 /// What the frames of a run add up to, for the lines after it.

@@ -3,8 +3,9 @@
 //! ExpertTrack Memory, and the decoder's last layer gives the track outputs D^F and the
 //! new-object candidates D^L in source-image pixels.
 
+use std::borrow::Cow;
 use std::fs;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use burn::module::Module;
 use burn::prelude::*;
@@ -23,6 +24,7 @@ use serde::Deserialize;
 use crate::decoder::{DecoderOutput, FrameOutputs};
 use crate::error::{InferError, Result};
 use crate::pipeline::FrameModel;
+use crate::run_dir::{ResolvedCheckpoint, SHIPPED_CHECKPOINT, SHIPPED_MODEL, SHIPPED_STATE};
 use crate::tracklet::TrackState;
 use crate::tracklet_manager::LiveTracklet;
 
@@ -223,11 +225,15 @@ fn network_error(e: impl std::fmt::Display) -> InferError {
     InferError::Model(e.to_string())
 }
 
-/// Loads the network of a checkpoint folder (`model.mpk` + `state.json`, as `train` writes
-/// them) on the binaries' backend.
-pub fn load(checkpoint: &Path) -> Result<Box<dyn FrameModel>> {
+/// Loads the network of a checkpoint (`model.mpk` + `state.json`, as `train` writes them) on
+/// the binaries' backend.
+pub fn load(checkpoint: &ResolvedCheckpoint) -> Result<Box<dyn FrameModel>> {
     let device = Default::default();
-    Ok(Box::new(load_tracker::<InferBackend>(checkpoint, &device)?))
+    let files = match checkpoint.folder() {
+        Some(folder) => CheckpointFiles::read(folder)?,
+        None => CheckpointFiles::shipped(),
+    };
+    Ok(Box::new(files.tracker::<InferBackend>(&device)?))
 }
 
 /// Loads a checkpoint folder's network on any backend.
@@ -235,29 +241,70 @@ pub fn load_tracker<B: TrackerBackend>(
     checkpoint: &Path,
     device: &B::Device,
 ) -> Result<NetworkTracker<B>> {
-    let fail = |path: &Path, message: String| InferError::Network {
-        path: path.to_path_buf(),
-        message,
-    };
-    let state_path = checkpoint.join("state.json");
-    let text = fs::read_to_string(&state_path).map_err(|e| fail(&state_path, e.to_string()))?;
-    let state: StateFile =
-        serde_json::from_str(&text).map_err(|e| fail(&state_path, e.to_string()))?;
-    let model_path = checkpoint.join("model.mpk");
-    let bytes = fs::read(&model_path).map_err(|e| fail(&model_path, e.to_string()))?;
-    let model = state
-        .config
-        .model
-        .init::<B>(device)
-        .map_err(|e| fail(&state_path, e.to_string()))?;
-    let record = decode_fitting_record(&model, bytes, device)
-        .map_err(|e| fail(&model_path, e.to_string()))?;
-    let model = model.load_record(record);
-    Ok(NetworkTracker::new(
-        model,
-        state.config.extend_fraction,
-        device.clone(),
-    ))
+    CheckpointFiles::read(checkpoint)?.tracker(device)
+}
+
+/// The two files of a checkpoint, read, with the paths their errors name.
+#[derive(Debug, Clone)]
+pub struct CheckpointFiles {
+    /// Where `state.json` was read from.
+    pub state_path: PathBuf,
+    /// Its text.
+    pub state: Cow<'static, str>,
+    /// Where `model.mpk` was read from.
+    pub model_path: PathBuf,
+    /// Its bytes.
+    pub model: Cow<'static, [u8]>,
+}
+
+impl CheckpointFiles {
+    /// Reads the files of the checkpoint folder `dir`.
+    pub fn read(dir: &Path) -> Result<Self> {
+        let state_path = dir.join("state.json");
+        let state = fs::read_to_string(&state_path).map_err(|e| InferError::io(&state_path, &e))?;
+        let model_path = dir.join("model.mpk");
+        let model = fs::read(&model_path).map_err(|e| InferError::io(&model_path, &e))?;
+        Ok(Self {
+            state_path,
+            state: state.into(),
+            model_path,
+            model: model.into(),
+        })
+    }
+
+    /// The shipped checkpoint, built into the binary.
+    pub fn shipped() -> Self {
+        let dir = Path::new(SHIPPED_CHECKPOINT);
+        Self {
+            state_path: dir.join("state.json"),
+            state: SHIPPED_STATE.into(),
+            model_path: dir.join("model.mpk"),
+            model: SHIPPED_MODEL.into(),
+        }
+    }
+
+    /// The network these files describe and hold, on `device`.
+    pub fn tracker<B: TrackerBackend>(self, device: &B::Device) -> Result<NetworkTracker<B>> {
+        let fail = |path: &Path, message: String| InferError::Network {
+            path: path.to_path_buf(),
+            message,
+        };
+        let state: StateFile =
+            serde_json::from_str(&self.state).map_err(|e| fail(&self.state_path, e.to_string()))?;
+        let model = state
+            .config
+            .model
+            .init::<B>(device)
+            .map_err(|e| fail(&self.state_path, e.to_string()))?;
+        let record = decode_fitting_record(&model, self.model.into_owned(), device)
+            .map_err(|e| fail(&self.model_path, e.to_string()))?;
+        let model = model.load_record(record);
+        Ok(NetworkTracker::new(
+            model,
+            state.config.extend_fraction,
+            device.clone(),
+        ))
+    }
 }
 
 #[cfg(test)]
@@ -309,10 +356,12 @@ mod tests {
     }
 
     #[test]
-    fn the_shipped_checkpoint_loads() {
+    fn the_shipped_checkpoint_loads_and_is_built_in_as_it_is_on_disk() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-        let shipped = root.join(crate::run_dir::SHIPPED_CHECKPOINT);
-        if let Err(e) = load_tracker::<NdArray<f32>>(&shipped, &Default::default()) {
+        let on_disk = CheckpointFiles::read(&root.join(SHIPPED_CHECKPOINT)).unwrap();
+        let built_in = CheckpointFiles::shipped();
+        assert!(on_disk.state == built_in.state && on_disk.model == built_in.model);
+        if let Err(e) = built_in.tracker::<NdArray<f32>>(&Default::default()) {
             panic!("{e}");
         }
     }

@@ -4,7 +4,8 @@
 //! holds the latest one as `checkpoint/` and the one of its best validation as `best/`. A run
 //! folder resolves to `best/` when there is one (the network that validated best), else to
 //! `checkpoint/`. Without `--checkpoint` the newest run under `runs/` with a checkpoint is used,
-//! else the checkpoint shipped with the repository.
+//! else the checkpoint shipped with the repository, whose files are built into the binaries
+//! so that it is found from any working folder (and after `cargo install`).
 
 use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
@@ -13,8 +14,12 @@ use crate::error::{InferError, Result};
 
 /// Where training runs are written, relative to the working folder.
 pub const RUNS_DIR: &str = "runs";
-/// The checkpoint shipped with the repository, relative to the working folder.
+/// The checkpoint shipped with the repository, relative to the repository root.
 pub const SHIPPED_CHECKPOINT: &str = "checkpoints/small-synth";
+/// The shipped checkpoint's `state.json`, built in.
+pub const SHIPPED_STATE: &str = include_str!("../../checkpoints/small-synth/state.json");
+/// The shipped checkpoint's `model.mpk`, built in (about 5 MB).
+pub static SHIPPED_MODEL: &[u8] = include_bytes!("../../checkpoints/small-synth/model.mpk");
 /// The file that marks a checkpoint folder.
 pub const STATE_FILE: &str = "state.json";
 /// The latest checkpoint folder inside a run folder.
@@ -29,7 +34,7 @@ pub enum CheckpointOrigin {
     Given,
     /// The newest run under the runs folder.
     LatestRun,
-    /// The checkpoint shipped with the repository.
+    /// The checkpoint shipped with the repository, built into the binary.
     Shipped,
 }
 
@@ -38,48 +43,57 @@ impl std::fmt::Display for CheckpointOrigin {
         f.write_str(match self {
             Self::Given => "given",
             Self::LatestRun => "newest run",
-            Self::Shipped => "shipped",
+            Self::Shipped => "shipped, built in",
         })
     }
 }
 
-/// A checkpoint folder (the one holding `state.json`) and how it was found.
+/// A checkpoint to load and how it was found.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct ResolvedCheckpoint {
-    /// The checkpoint folder.
-    pub path: PathBuf,
+pub enum ResolvedCheckpoint {
+    /// A checkpoint folder (the one holding `state.json`) given on the command line.
+    Given(PathBuf),
+    /// The checkpoint folder of the newest run under the runs folder.
+    LatestRun(PathBuf),
+    /// The checkpoint shipped with the repository ([`SHIPPED_STATE`], [`SHIPPED_MODEL`]).
+    Shipped,
+}
+
+impl ResolvedCheckpoint {
+    /// The checkpoint folder on disk; `None` for the built-in shipped checkpoint.
+    pub fn folder(&self) -> Option<&Path> {
+        match self {
+            Self::Given(path) | Self::LatestRun(path) => Some(path),
+            Self::Shipped => None,
+        }
+    }
+
     /// How it was found.
-    pub origin: CheckpointOrigin,
+    pub fn origin(&self) -> CheckpointOrigin {
+        match self {
+            Self::Given(_) => CheckpointOrigin::Given,
+            Self::LatestRun(_) => CheckpointOrigin::LatestRun,
+            Self::Shipped => CheckpointOrigin::Shipped,
+        }
+    }
+}
+
+impl std::fmt::Display for ResolvedCheckpoint {
+    /// The folder (or the shipped checkpoint's name) and, in brackets, how it was found.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let folder = self.folder().unwrap_or(Path::new(SHIPPED_CHECKPOINT));
+        write!(f, "{} ({})", folder.display(), self.origin())
+    }
 }
 
 /// The checkpoint to use: `given` (a run folder or a checkpoint folder), else the newest run
-/// under `runs` with a checkpoint, else `shipped`; an error when there is none.
-pub fn resolve_checkpoint(
-    given: Option<&Path>,
-    runs: &Path,
-    shipped: &Path,
-) -> Result<ResolvedCheckpoint> {
+/// under `runs` with a checkpoint, else the shipped one; an error when `given` is not a
+/// checkpoint.
+pub fn resolve_checkpoint(given: Option<&Path>, runs: &Path) -> Result<ResolvedCheckpoint> {
     if let Some(path) = given {
-        return given_checkpoint(path).map(|path| ResolvedCheckpoint {
-            path,
-            origin: CheckpointOrigin::Given,
-        });
+        return given_checkpoint(path).map(ResolvedCheckpoint::Given);
     }
-    if let Some(path) = latest_run(runs)? {
-        return Ok(ResolvedCheckpoint {
-            path,
-            origin: CheckpointOrigin::LatestRun,
-        });
-    }
-    checkpoint_in(shipped)
-        .map(|path| ResolvedCheckpoint {
-            path,
-            origin: CheckpointOrigin::Shipped,
-        })
-        .ok_or_else(|| InferError::NoCheckpoint {
-            runs: runs.to_path_buf(),
-            shipped: shipped.to_path_buf(),
-        })
+    Ok(latest_run(runs)?.map_or(ResolvedCheckpoint::Shipped, ResolvedCheckpoint::LatestRun))
 }
 
 /// The checkpoint folder of `dir`: `dir/best`, else `dir/checkpoint` for a run folder, `dir`
@@ -94,7 +108,9 @@ pub fn checkpoint_in(dir: &Path) -> Option<PathBuf> {
     .find(|d| d.join(STATE_FILE).is_file())
 }
 
-fn given_checkpoint(path: &Path) -> Result<PathBuf> {
+/// The checkpoint folder of a run or checkpoint folder named by the user (`--checkpoint`,
+/// `train --init`); an error naming `path` when it is neither.
+pub fn given_checkpoint(path: &Path) -> Result<PathBuf> {
     let fail = |message: String| InferError::Checkpoint {
         path: path.to_path_buf(),
         message,
@@ -174,67 +190,61 @@ mod tests {
         let run = root.path().join("run-a");
         make_checkpoint(&run.join(CHECKPOINT_DIR));
         let none = root.path().join("none");
-        let r = resolve_checkpoint(Some(&run), &none, &none).unwrap();
-        assert_eq!(r.path, run.join(CHECKPOINT_DIR));
-        assert_eq!(r.origin, CheckpointOrigin::Given);
-        let r = resolve_checkpoint(Some(&run.join(CHECKPOINT_DIR)), &none, &none).unwrap();
-        assert_eq!(r.path, run.join(CHECKPOINT_DIR));
+        let r = resolve_checkpoint(Some(&run), &none).unwrap();
+        assert_eq!(r, ResolvedCheckpoint::Given(run.join(CHECKPOINT_DIR)));
+        assert_eq!(r.origin(), CheckpointOrigin::Given);
+        let r = resolve_checkpoint(Some(&run.join(CHECKPOINT_DIR)), &none).unwrap();
+        assert_eq!(r.folder(), Some(run.join(CHECKPOINT_DIR).as_path()));
         // Once the run has a best-validation checkpoint, the run folder means that one; the
         // latest stays reachable by its own folder.
         make_checkpoint(&run.join(BEST_DIR));
-        let r = resolve_checkpoint(Some(&run), &none, &none).unwrap();
-        assert_eq!(r.path, run.join(BEST_DIR));
-        let r = resolve_checkpoint(Some(&run.join(CHECKPOINT_DIR)), &none, &none).unwrap();
-        assert_eq!(r.path, run.join(CHECKPOINT_DIR));
+        let r = resolve_checkpoint(Some(&run), &none).unwrap();
+        assert_eq!(r.folder(), Some(run.join(BEST_DIR).as_path()));
+        let r = resolve_checkpoint(Some(&run.join(CHECKPOINT_DIR)), &none).unwrap();
+        assert_eq!(r.folder(), Some(run.join(CHECKPOINT_DIR).as_path()));
     }
 
     #[test]
     fn bad_given_paths_are_named() {
         let root = tempfile::tempdir().unwrap();
         let missing = root.path().join("missing");
-        let err = resolve_checkpoint(Some(&missing), root.path(), root.path()).unwrap_err();
+        let err = resolve_checkpoint(Some(&missing), root.path()).unwrap_err();
         assert!(err.to_string().contains("missing"), "{err}");
         let empty = root.path().join("empty");
         std::fs::create_dir(&empty).unwrap();
-        let err = resolve_checkpoint(Some(&empty), root.path(), root.path()).unwrap_err();
+        let err = resolve_checkpoint(Some(&empty), root.path()).unwrap_err();
         assert!(err.to_string().contains("empty") && err.to_string().contains(STATE_FILE));
         let file = root.path().join("file.bin");
         std::fs::write(&file, "x").unwrap();
-        assert!(resolve_checkpoint(Some(&file), root.path(), root.path()).is_err());
+        assert!(resolve_checkpoint(Some(&file), root.path()).is_err());
     }
 
     #[test]
-    fn newest_run_wins_then_shipped_then_error() {
+    fn newest_run_wins_else_the_shipped_checkpoint() {
         let root = tempfile::tempdir().unwrap();
         let runs = root.path().join("runs");
-        let shipped = root.path().join("checkpoints").join("small-synth");
-        let err = resolve_checkpoint(None, &runs, &shipped).unwrap_err();
-        assert!(
-            err.to_string().contains("cargo run --release -p train"),
-            "{err}"
-        );
-        make_checkpoint(&shipped);
-        let r = resolve_checkpoint(None, &runs, &shipped).unwrap();
-        assert_eq!(
-            (r.path.as_path(), r.origin),
-            (shipped.as_path(), CheckpointOrigin::Shipped)
-        );
+        // No runs folder, wherever the working folder is: the built-in shipped checkpoint.
+        let r = resolve_checkpoint(None, &runs).unwrap();
+        assert_eq!((r.folder(), r.origin()), (None, CheckpointOrigin::Shipped));
+        assert_eq!(r.to_string(), "checkpoints/small-synth (shipped, built in)");
         // A run without a checkpoint does not count.
         std::fs::create_dir_all(runs.join("empty-run")).unwrap();
         assert_eq!(
-            resolve_checkpoint(None, &runs, &shipped).unwrap().path,
-            shipped
+            resolve_checkpoint(None, &runs).unwrap(),
+            ResolvedCheckpoint::Shipped
         );
         make_checkpoint(&runs.join("b").join(CHECKPOINT_DIR));
         make_checkpoint(&runs.join("a").join(CHECKPOINT_DIR));
         touch_later(&runs.join("a").join(CHECKPOINT_DIR).join(STATE_FILE), 60);
-        let r = resolve_checkpoint(None, &runs, &shipped).unwrap();
-        assert_eq!(r.path, runs.join("a").join(CHECKPOINT_DIR));
-        assert_eq!(r.origin, CheckpointOrigin::LatestRun);
-        assert_eq!(r.origin.to_string(), "newest run");
+        let r = resolve_checkpoint(None, &runs).unwrap();
+        assert_eq!(
+            r,
+            ResolvedCheckpoint::LatestRun(runs.join("a").join(CHECKPOINT_DIR))
+        );
+        assert_eq!(r.origin().to_string(), "newest run");
         make_checkpoint(&runs.join("a").join(BEST_DIR));
-        let r = resolve_checkpoint(None, &runs, &shipped).unwrap();
-        assert_eq!(r.path, runs.join("a").join(BEST_DIR));
+        let r = resolve_checkpoint(None, &runs).unwrap();
+        assert_eq!(r.folder(), Some(runs.join("a").join(BEST_DIR).as_path()));
     }
 
     #[test]

@@ -124,10 +124,14 @@ pub fn draw_label(image: &mut RgbImage, x: i64, y: i64, text: &str, colour: Rgb<
     }
 }
 
+/// The folder under `out_dir` that receives the drawn frames, one sub-folder per sequence.
+pub fn vis_dir(out_dir: &Path) -> PathBuf {
+    out_dir.join("vis")
+}
+
 /// Where frame `number` of sequence `sequence` is written under `out_dir`.
 pub fn frame_path(out_dir: &Path, sequence: &str, number: u32) -> PathBuf {
-    out_dir
-        .join("vis")
+    vis_dir(out_dir)
         .join(sequence)
         .join(format!("{number:06}.png"))
 }

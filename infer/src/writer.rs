@@ -59,6 +59,17 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     })
 }
 
+/// Creates the output folder `dir` and proves it writable by writing and removing a probe
+/// file, so that a read-only folder stops a run before anything is tracked rather than when
+/// the first result file is written.
+pub fn prepare_out_dir(dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| InferError::io(dir, &e))?;
+    let probe = dir.join(".write-check");
+    std::fs::write(&probe, b"")
+        .and_then(|()| std::fs::remove_file(&probe))
+        .map_err(|e| InferError::io(dir, &e))
+}
+
 /// `<path>.tmp` next to `path` (the rename stays within one file system).
 fn temp_path(path: &Path) -> Result<PathBuf> {
     let name = path.file_name().ok_or_else(|| InferError::Io {

@@ -95,12 +95,79 @@ fn bad_checkpoint_paths_are_named() {
 }
 
 #[test]
-fn no_checkpoint_anywhere_says_to_train_first() {
+fn the_shipped_network_is_found_from_any_working_folder() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
-    dataset(&data);
-    let out = infer(dir.path(), &["--input", s(&data)]);
-    assert_fails_naming(&out, &["cargo run --release -p train"]);
+    let name = dataset(&data);
+    let results = dir.path().join("results");
+    // The working folder has neither `runs/` nor `checkpoints/`.
+    let args = ["--input", s(&data), "--out", s(&results), "--visualize"];
+    let out = infer(dir.path(), &args);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("checkpoints/small-synth (shipped, built in)"),
+        "{stderr}"
+    );
+    assert!(results.join(format!("{name}.txt")).is_file());
+    // The last line names where the drawn frames are.
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let last = stdout.trim_end().lines().last().unwrap_or_default();
+    assert_eq!(
+        last,
+        format!("drawn frames in {}", results.join("vis").display())
+    );
+}
+
+/// Makes `dir` unwritable for this process: read-only permissions, and for root (whom
+/// permissions do not stop) the immutable attribute; undone on drop.
+struct Unwritable<'a>(&'a Path);
+
+impl<'a> Unwritable<'a> {
+    fn new(dir: &'a Path) -> Self {
+        let mut perms = std::fs::metadata(dir).unwrap().permissions();
+        perms.set_readonly(true);
+        std::fs::set_permissions(dir, perms).unwrap();
+        let probe = dir.join("probe");
+        if std::fs::write(&probe, b"").is_ok() {
+            std::fs::remove_file(&probe).unwrap();
+            let made = Command::new("chattr").arg("+i").arg(dir).status();
+            assert!(
+                made.is_ok_and(|s| s.success()),
+                "cannot make {dir:?} read-only"
+            );
+            assert!(
+                std::fs::write(&probe, b"").is_err(),
+                "{dir:?} is still writable"
+            );
+        }
+        Self(dir)
+    }
+}
+
+impl Drop for Unwritable<'_> {
+    fn drop(&mut self) {
+        let _ = Command::new("chattr").arg("-i").arg(self.0).status();
+        let mut perms = std::fs::metadata(self.0).unwrap().permissions();
+        #[allow(clippy::permissions_set_readonly_false)]
+        perms.set_readonly(false);
+        std::fs::set_permissions(self.0, perms).unwrap();
+    }
+}
+
+#[test]
+fn a_read_only_output_folder_is_refused_before_tracking() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let name = dataset(&data);
+    let results = dir.path().join("results");
+    std::fs::create_dir(&results).unwrap();
+    let _read_only = Unwritable::new(&results);
+    let out = infer(dir.path(), &["--input", s(&data), "--out", s(&results)]);
+    assert_fails_naming(&out, &[s(&results), "cannot be written"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(!stdout.contains("tracked"), "{stdout}");
+    assert!(!results.join(format!("{name}.txt")).exists());
 }
 
 #[test]

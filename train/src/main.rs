@@ -7,8 +7,7 @@ use std::time::{SystemTime, UNIX_EPOCH};
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
-use omnitrack_infer::resolve_checkpoint;
-use omnitrack_infer::run_dir::{RUNS_DIR, SHIPPED_CHECKPOINT};
+use omnitrack_infer::run_dir::{RUNS_DIR, given_checkpoint};
 use omnitrack_model::preset::Preset;
 use omnitrack_train::checkpoint::{BEST_DIR, CHECKPOINT_DIR, read_state};
 use omnitrack_train::config::{Budget, DataSource, TrainConfig};
@@ -131,14 +130,9 @@ fn run(cli: Cli) -> Result<()> {
         (new_run_dir(&cli), config_from(&cli))
     };
     if let Some(dir) = &cli.init {
-        let found = resolve_checkpoint(
-            Some(dir),
-            Path::new(RUNS_DIR),
-            Path::new(SHIPPED_CHECKPOINT),
-        )
-        .with_context(|| "--init")?;
-        println!("starting from the network in {}", found.path.display());
-        config.init = Some(found.path);
+        let found = given_checkpoint(dir).with_context(|| "--init")?;
+        println!("starting from the network in {}", found.display());
+        config.init = Some(found);
     }
     let device = Default::default();
     let trainer = Trainer::<Backend>::new(config, &run_dir, cli.resume, device);
@@ -251,7 +245,7 @@ fn budget(cli: &Cli) -> Option<Budget> {
 fn resumed(cli: &Cli) -> Result<(PathBuf, TrainConfig)> {
     let run_dir = match &cli.out {
         Some(dir) => dir.clone(),
-        None => latest_run(Path::new("runs"))?,
+        None => latest_run(Path::new(RUNS_DIR))?,
     };
     let state_path = run_dir.join(CHECKPOINT_DIR).join("state.json");
     let state = read_state(&state_path)?;
