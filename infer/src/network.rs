@@ -18,6 +18,7 @@ use omnitrack_model::host;
 use omnitrack_model::instances::TrackQueries;
 use omnitrack_model::omnitrack::{FrameInput, FrameOutput, OmniTrack, OmniTrackConfig};
 use omnitrack_model::ops::TrackerBackend;
+use omnitrack_model::record_hash::{RecordHashes, check_record_file};
 use omnitrack_model::record_layout::decode_fitting_record;
 use serde::Deserialize;
 
@@ -49,6 +50,9 @@ pub struct NetworkSettings {
 #[derive(Deserialize)]
 struct StateFile {
     config: NetworkSettings,
+    /// Hashes of the record files; checkpoints written before they were recorded have none.
+    #[serde(default)]
+    hashes: Option<RecordHashes>,
 }
 
 /// Drives an [`OmniTrack`] network frame by frame.
@@ -296,6 +300,8 @@ impl CheckpointFiles {
             .model
             .init::<B>(device)
             .map_err(|e| fail(&self.state_path, e.to_string()))?;
+        check_record_file(&self.model_path, &self.model, state.hashes.as_ref())
+            .map_err(|e| fail(&e.path, e.problem.to_string()))?;
         let record = decode_fitting_record(&model, self.model.into_owned(), device)
             .map_err(|e| fail(&self.model_path, e.to_string()))?;
         let model = model.load_record(record);
@@ -396,6 +402,40 @@ mod tests {
             panic!("garbage was loaded");
         };
         assert!(err.to_string().contains("not a network record"), "{err}");
+    }
+
+    #[test]
+    fn a_damaged_network_record_is_refused_by_its_hash() {
+        let dir = tempfile::tempdir().unwrap();
+        let tiny = Preset::Tiny.config();
+        checkpoint(dir.path(), &tiny, &tiny);
+        let path = dir.path().join("model.mpk");
+        let mut bytes = fs::read(&path).unwrap();
+        let state = serde_json::json!({
+            "config": {"model": tiny, "extend_fraction": 0.1},
+            "hashes": RecordHashes::of(&[("model.mpk", &bytes)]),
+        });
+        fs::write(dir.path().join("state.json"), state.to_string()).unwrap();
+        assert!(load_tracker::<NdArray<f32>>(dir.path(), &Default::default()).is_ok());
+        // A bit in the middle of the weights: the layout still fits.
+        let middle = bytes.len() / 2;
+        bytes[middle] ^= 0x10;
+        fs::write(&path, &bytes).unwrap();
+        let Err(err) = load_tracker::<NdArray<f32>>(dir.path(), &Default::default()) else {
+            panic!("a damaged record was loaded");
+        };
+        let msg = err.to_string();
+        assert!(
+            msg.contains("model.mpk") && msg.contains("differs"),
+            "{msg}"
+        );
+        // Only the hash tells: without it the damaged record loads.
+        fs::write(
+            dir.path().join("state.json"),
+            serde_json::json!({"config": {"model": tiny, "extend_fraction": 0.1}}).to_string(),
+        )
+        .unwrap();
+        assert!(load_tracker::<NdArray<f32>>(dir.path(), &Default::default()).is_ok());
     }
 
     #[test]

@@ -16,6 +16,7 @@ pub mod mlp;
 pub mod omnitrack;
 pub mod ops;
 pub mod preset;
+pub mod record_hash;
 pub mod record_layout;
 pub mod summary;
 pub mod transformer;

@@ -16,7 +16,7 @@ use std::collections::BTreeMap;
 use std::fmt;
 
 use burn::module::Module;
-use burn::record::{FullPrecisionSettings, NamedMpkBytesRecorder, Recorder};
+use burn::record::{FullPrecisionSettings, NamedMpkBytesRecorder, Recorder, RecorderError};
 
 /// How network records are written and read: named MessagePack at full precision.
 type NetworkRecorder = NamedMpkBytesRecorder<FullPrecisionSettings>;
@@ -44,7 +44,18 @@ pub fn decode_fitting_record<B: Backend, M: Module<B>>(
     check_record_fits(module, &bytes)?;
     NetworkRecorder::default()
         .load(bytes, device)
-        .map_err(|e| RecordLayoutError::Unreadable(e.to_string()))
+        .map_err(|e| RecordLayoutError::Unreadable(load_error_message(&e)))
+}
+
+/// What a failed [`Recorder::load`] of bytes means, in one line: they cannot be decoded, so the
+/// file is damaged or cut short. (Burn's own message for some of these blames a format change
+/// of version 0.14, over several lines.)
+pub fn load_error_message(error: &RecorderError) -> String {
+    let (RecorderError::DeserializeError(detail)
+    | RecorderError::FileNotFound(detail)
+    | RecorderError::Unknown(detail)) = error;
+    let first = detail.lines().next().unwrap_or_default().trim();
+    format!("not a complete record: the file is truncated or damaged ({first})")
 }
 
 /// Checks that `bytes`, a record written by [`NamedMpkBytesRecorder`] at full precision, holds

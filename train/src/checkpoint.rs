@@ -8,6 +8,10 @@
 //!
 //! [`save_best`] writes `<run>/best/` the same way: the network and `state.json` of the
 //! validation with the highest HOTA so far, for inference (it has no optimizer state).
+//!
+//! `state.json` also records a content hash of each record file beside it (`hashes`, see
+//! [`omnitrack_model::record_hash`]); loading refuses a file that differs from its hash, naming
+//! it. Checkpoints written before the hashes were recorded load unchecked.
 
 use crate::durable::{sync_dir, write_synced};
 use crate::schedule::Schedule;
@@ -16,7 +20,8 @@ use burn::module::{AutodiffModule, Module};
 use burn::optim::Optimizer;
 use burn::record::{FullPrecisionSettings, NamedMpkBytesRecorder, Record, Recorder};
 use burn::tensor::backend::AutodiffBackend;
-use omnitrack_model::record_layout::decode_fitting_record;
+use omnitrack_model::record_hash::{RecordHashes, read_record_file};
+use omnitrack_model::record_layout::{decode_fitting_record, load_error_message};
 use serde::{Deserialize, Serialize};
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -67,6 +72,21 @@ pub struct TrainState {
     pub best: Option<BestValidation>,
 }
 
+/// A `state.json` as written: the state and the hashes of the record files beside it.
+#[derive(Serialize)]
+struct StateFile<'a> {
+    #[serde(flatten)]
+    state: &'a TrainState,
+    hashes: RecordHashes,
+}
+
+/// The hashes of a `state.json`; `None` in one written before they were recorded.
+#[derive(Deserialize)]
+struct SavedHashes {
+    #[serde(default)]
+    hashes: Option<RecordHashes>,
+}
+
 /// The step and HOTA of the best validation.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct BestValidation {
@@ -98,9 +118,10 @@ where
     O: Optimizer<M, B>,
 {
     let tmp = fresh_dir(&run_dir.join(TMP_DIR))?;
-    write_record::<B, _>(&tmp.join(MODEL_FILE), model.clone().into_record())?;
-    write_record::<B, _>(&tmp.join(OPTIMIZER_FILE), optim.to_record())?;
-    write_state(&tmp, state)?;
+    let network = write_record::<B, _>(&tmp.join(MODEL_FILE), model.clone().into_record())?;
+    let optimizer = write_record::<B, _>(&tmp.join(OPTIMIZER_FILE), optim.to_record())?;
+    let hashes = RecordHashes::of(&[(MODEL_FILE, &network), (OPTIMIZER_FILE, &optimizer)]);
+    write_state(&tmp, state, hashes)?;
     commit(run_dir, &tmp, CHECKPOINT_DIR, PREV_DIR)
 }
 
@@ -111,8 +132,8 @@ where
     M: AutodiffModule<B>,
 {
     let tmp = fresh_dir(&run_dir.join(BEST_TMP_DIR))?;
-    write_record::<B, _>(&tmp.join(MODEL_FILE), model.clone().into_record())?;
-    write_state(&tmp, state)?;
+    let network = write_record::<B, _>(&tmp.join(MODEL_FILE), model.clone().into_record())?;
+    write_state(&tmp, state, RecordHashes::of(&[(MODEL_FILE, &network)]))?;
     commit(run_dir, &tmp, BEST_DIR, BEST_PREV_DIR)
 }
 
@@ -126,12 +147,13 @@ fn fresh_dir(dir: &Path) -> Result<PathBuf> {
     Ok(dir.to_path_buf())
 }
 
-fn write_state(dir: &Path, state: &TrainState) -> Result<()> {
+fn write_state(dir: &Path, state: &TrainState, hashes: RecordHashes) -> Result<()> {
     let state_path = dir.join(STATE_FILE);
-    let json = serde_json::to_vec_pretty(state).map_err(|e| TrainError::Json {
-        path: state_path.clone(),
-        error: e,
-    })?;
+    let json =
+        serde_json::to_vec_pretty(&StateFile { state, hashes }).map_err(|e| TrainError::Json {
+            path: state_path.clone(),
+            error: e,
+        })?;
     write_synced(&state_path, &json)?;
     sync_dir(dir)
 }
@@ -173,10 +195,11 @@ where
         .map(|name| run_dir.join(name))
         .find(|d| d.is_dir())
         .ok_or_else(|| TrainError::NoCheckpoint(run_dir.to_path_buf()))?;
-    let state = read_state(&dir.join(STATE_FILE))?;
+    let (state, hashes) = read_state_and_hashes(&dir.join(STATE_FILE))?;
+    let hashes = hashes.as_ref();
     Ok(LoadedCheckpoint {
-        model: read_network::<B, _>(&dir.join(MODEL_FILE), model, device)?,
-        optimizer: read_record::<B, _>(&dir.join(OPTIMIZER_FILE), device)?,
+        model: read_network::<B, _>(&dir, hashes, model, device)?,
+        optimizer: read_record::<B, _>(&dir, OPTIMIZER_FILE, hashes, device)?,
         state,
         dir,
     })
@@ -189,46 +212,64 @@ where
     B: AutodiffBackend,
     M: Module<B>,
 {
-    read_network::<B, _>(&dir.join(MODEL_FILE), model, device)
+    let (_, hashes) = read_state_and_hashes(&dir.join(STATE_FILE))?;
+    read_network::<B, _>(dir, hashes.as_ref(), model, device)
 }
 
 /// Reads and parses a `state.json`.
 pub fn read_state(path: &Path) -> Result<TrainState> {
-    let bytes = fs::read(path).map_err(|e| TrainError::io(path, e))?;
-    serde_json::from_slice(&bytes).map_err(|e| TrainError::Json {
-        path: path.to_path_buf(),
-        error: e,
-    })
+    read_state_and_hashes(path).map(|(state, _)| state)
 }
 
-fn write_record<B: AutodiffBackend, R: Record<B>>(path: &Path, record: R) -> Result<()> {
+/// A `state.json`'s state and the hashes of its record files, if it records them.
+fn read_state_and_hashes(path: &Path) -> Result<(TrainState, Option<RecordHashes>)> {
+    let bytes = fs::read(path).map_err(|e| TrainError::io(path, e))?;
+    let json = |error| TrainError::Json {
+        path: path.to_path_buf(),
+        error,
+    };
+    let state = serde_json::from_slice(&bytes).map_err(json)?;
+    let saved: SavedHashes = serde_json::from_slice(&bytes).map_err(json)?;
+    Ok((state, saved.hashes))
+}
+
+/// Encodes `record` into `path`; returns the bytes written.
+fn write_record<B: AutodiffBackend, R: Record<B>>(path: &Path, record: R) -> Result<Vec<u8>> {
     let bytes =
         Recorder::<B>::record(&Bytes::default(), record, ()).map_err(|e| TrainError::Record {
             path: path.to_path_buf(),
             message: e.to_string(),
         })?;
-    write_synced(path, &bytes)
+    write_synced(path, &bytes)?;
+    Ok(bytes)
 }
 
-/// Reads a network record after checking that it fits `model` (Burn's loading would panic on
-/// a list of another length).
+/// Reads the network record of checkpoint folder `dir`, checked against its hash, after
+/// checking that it fits `model` (Burn's loading would panic on a list of another length).
 fn read_network<B: AutodiffBackend, M: Module<B>>(
-    path: &Path,
+    dir: &Path,
+    hashes: Option<&RecordHashes>,
     model: &M,
     device: &B::Device,
 ) -> Result<M::Record> {
-    let bytes = fs::read(path).map_err(|e| TrainError::io(path, e))?;
+    let bytes = read_record_file(dir, MODEL_FILE, hashes)?;
     decode_fitting_record(model, bytes, device).map_err(|e| TrainError::Record {
-        path: path.to_path_buf(),
+        path: dir.join(MODEL_FILE),
         message: e.to_string(),
     })
 }
 
-fn read_record<B: AutodiffBackend, R: Record<B>>(path: &Path, device: &B::Device) -> Result<R> {
-    let bytes = fs::read(path).map_err(|e| TrainError::io(path, e))?;
+/// Reads the record file `name` of checkpoint folder `dir`, checked against its hash.
+fn read_record<B: AutodiffBackend, R: Record<B>>(
+    dir: &Path,
+    name: &str,
+    hashes: Option<&RecordHashes>,
+    device: &B::Device,
+) -> Result<R> {
+    let bytes = read_record_file(dir, name, hashes)?;
     Recorder::<B>::load(&Bytes::default(), bytes, device).map_err(|e| TrainError::Record {
-        path: path.to_path_buf(),
-        message: e.to_string(),
+        path: dir.join(name),
+        message: load_error_message(&e),
     })
 }
 
@@ -435,6 +476,87 @@ mod tests {
         fs::write(&path, b"not a record").unwrap();
         let err = load_state(run.path()).unwrap_err();
         assert!(err.to_string().contains(OPTIMIZER_FILE), "{err}");
+    }
+
+    /// Changes one bit of the first weight of the saved network: the record still decodes and
+    /// fits, only a value differs.
+    fn flip_a_weight(run: &Path) {
+        let device = Default::default();
+        let shape = LinearConfig::new(3, 2).init::<B>(&device);
+        let loaded = load::<B, Linear<B>, Opt>(run, &shape, &device).unwrap();
+        let first = weights(&shape.load_record(loaded.model))[0].to_le_bytes();
+        let path = run.join(CHECKPOINT_DIR).join(MODEL_FILE);
+        let mut bytes = fs::read(&path).unwrap();
+        let at = bytes.windows(4).position(|w| w == first).unwrap();
+        bytes[at] ^= 1;
+        fs::write(&path, bytes).unwrap();
+    }
+
+    /// Removes the hashes from a checkpoint's `state.json`, as in one written before them.
+    fn forget_hashes(run: &Path) {
+        let path = run.join(CHECKPOINT_DIR).join(STATE_FILE);
+        let mut json: serde_json::Value =
+            serde_json::from_slice(&fs::read(&path).unwrap()).unwrap();
+        assert!(json.as_object_mut().unwrap().remove("hashes").is_some());
+        fs::write(&path, json.to_string()).unwrap();
+    }
+
+    #[test]
+    fn a_changed_network_record_is_refused_naming_the_file() {
+        let run = saved_run();
+        flip_a_weight(run.path());
+        let err = load_state(run.path()).unwrap_err().to_string();
+        assert!(
+            err.contains(MODEL_FILE) && err.contains("differs from the sha256"),
+            "{err}"
+        );
+        let dir = run.path().join(CHECKPOINT_DIR);
+        let shape = LinearConfig::new(3, 2).init::<B>(&Default::default());
+        let Err(err) = load_network::<B, _>(&dir, &shape, &Default::default()) else {
+            panic!("a changed record was loaded");
+        };
+        assert!(err.to_string().contains(MODEL_FILE), "{err}");
+        // Without its hashes the same checkpoint loads, as those of older runs do.
+        forget_hashes(run.path());
+        assert_eq!(load_state(run.path()).unwrap().step, 5);
+    }
+
+    #[test]
+    fn a_truncated_optimizer_record_is_named_in_one_line() {
+        let run = saved_run();
+        let path = run.path().join(CHECKPOINT_DIR).join(OPTIMIZER_FILE);
+        let bytes = fs::read(&path).unwrap();
+        fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+        let err = load_state(run.path()).unwrap_err().to_string();
+        assert!(
+            err.contains(OPTIMIZER_FILE) && err.contains("differs"),
+            "{err}"
+        );
+        forget_hashes(run.path());
+        for len in [bytes.len() / 2, bytes.len() - 1, bytes.len() - 40, 16, 0] {
+            fs::write(&path, &bytes[..len]).unwrap();
+            let err = load_state(run.path()).unwrap_err().to_string();
+            assert!(
+                err.contains(OPTIMIZER_FILE) && err.contains("truncated"),
+                "{len}: {err}"
+            );
+            assert_eq!(err.lines().count(), 1, "{len}: {err}");
+            assert!(!err.contains("0.14"), "{len}: {err}");
+        }
+    }
+
+    #[test]
+    fn state_json_records_the_hashes_of_its_records() {
+        let run = saved_run();
+        let dir = run.path().join(CHECKPOINT_DIR);
+        let json: serde_json::Value =
+            serde_json::from_slice(&fs::read(dir.join(STATE_FILE)).unwrap()).unwrap();
+        let hashes: RecordHashes = serde_json::from_value(json["hashes"].clone()).unwrap();
+        let expected = RecordHashes::of(&[
+            (MODEL_FILE, &fs::read(dir.join(MODEL_FILE)).unwrap()),
+            (OPTIMIZER_FILE, &fs::read(dir.join(OPTIMIZER_FILE)).unwrap()),
+        ]);
+        assert_eq!(hashes, expected);
     }
 
     #[test]

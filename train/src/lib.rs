@@ -123,6 +123,15 @@ pub enum TrainError {
     },
 }
 
+impl From<omnitrack_model::record_hash::RecordFileError> for TrainError {
+    fn from(e: omnitrack_model::record_hash::RecordFileError) -> Self {
+        TrainError::Record {
+            path: e.path,
+            message: e.problem.to_string(),
+        }
+    }
+}
+
 /// Result type of this crate.
 pub type Result<T> = std::result::Result<T, TrainError>;
 
