@@ -52,15 +52,16 @@ struct Cli {
     /// Network preset: tiny, small or paper.
     #[arg(long, default_value = "small")]
     preset: Preset,
-    /// Stop after N passes over the training clips.
-    #[arg(long, conflicts_with_all = ["max_steps", "minutes"])]
+    /// Stop after N passes over the training clips (at least 1).
+    #[arg(long, conflicts_with_all = ["max_steps", "minutes"],
+          value_parser = clap::value_parser!(u64).range(1..))]
     epochs: Option<u64>,
-    /// Stop after N optimizer steps (one clip each).
-    #[arg(long, conflicts_with = "minutes")]
+    /// Stop after N optimizer steps, one clip each (at least 1).
+    #[arg(long, conflicts_with = "minutes", value_parser = clap::value_parser!(u64).range(1..))]
     max_steps: Option<u64>,
-    /// Wall-clock budget in minutes (default 30): the schedule is fitted to it and the run
-    /// stops with a checkpoint when it is spent.
-    #[arg(long)]
+    /// Wall-clock budget in minutes (default 30; a positive number): the schedule is fitted to
+    /// it and the run stops with a checkpoint when it is spent.
+    #[arg(long, value_parser = positive_minutes)]
     minutes: Option<f64>,
     /// Run folder (default: a new folder under runs/).
     #[arg(long)]
@@ -155,8 +156,16 @@ fn run(cli: Cli) -> Result<()> {
     let mut progress = Bar::new(cli.quiet);
     let summary = trainer.run(&mut progress)?;
     progress.bar.finish_and_clear();
+    let resumed = match summary.since_resume {
+        Some((from, part)) => format!(
+            "; {} of them in {:.1} min since the resume at step {from}",
+            part.steps,
+            part.seconds / 60.0
+        ),
+        None => String::new(),
+    };
     println!(
-        "trained {} steps in {:.1} min ({} non-finite steps skipped)",
+        "trained {} steps in {:.1} min{resumed} ({} non-finite steps skipped)",
         summary.steps,
         summary.seconds / 60.0,
         summary.non_finite
@@ -183,6 +192,20 @@ fn run(cli: Cli) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// A wall-clock budget: a finite number of minutes above 0 (NaN would never stop the run).
+fn positive_minutes(text: &str) -> Result<f64, String> {
+    let minutes: f64 = text
+        .parse()
+        .map_err(|_| format!("`{text}` is not a number of minutes"))?;
+    if minutes.is_finite() && minutes > 0.0 {
+        Ok(minutes)
+    } else {
+        Err(format!(
+            "the budget must be a positive number of minutes, got `{text}`"
+        ))
+    }
 }
 
 fn config_from(cli: &Cli) -> TrainConfig {

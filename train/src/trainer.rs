@@ -56,11 +56,24 @@ pub trait Progress {
     fn note(&mut self, message: &str);
 }
 
+/// Steps and wall-clock time of a stretch of training.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stretch {
+    /// Optimizer steps done.
+    pub steps: u64,
+    /// Wall-clock seconds (those of earlier invocations as their checkpoints recorded them).
+    pub seconds: f64,
+}
+
 /// How a run ended.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunSummary {
-    /// Steps done.
+    /// Steps done over the whole run.
     pub steps: u64,
+    /// Wall-clock seconds of the whole run.
+    pub seconds: f64,
+    /// A resumed run: the step it resumed from, and what this invocation trained since.
+    pub since_resume: Option<(u64, Stretch)>,
     /// The last validation.
     pub validation: Option<ValidationMetrics>,
     /// The best validation (its network is in `best/`).
@@ -70,8 +83,6 @@ pub struct RunSummary {
     /// Training clips left out because a frame could not be read (`skip_bad_frames`) in this
     /// invocation.
     pub unreadable_clips: usize,
-    /// Wall-clock seconds of this invocation.
-    pub seconds: f64,
     /// The run folder.
     pub run_dir: PathBuf,
 }
@@ -91,6 +102,8 @@ pub struct Trainer<B: AutodiffBackend> {
     started: Instant,
     /// Wall-clock seconds spent in earlier invocations (a resumed run keeps its budget).
     seconds_before: f64,
+    /// The step a resumed run started from.
+    resumed_at: Option<u64>,
     /// Step and metrics of the latest validation.
     last_validation: Option<(u64, ValidationMetrics)>,
 }
@@ -130,12 +143,6 @@ where
                 let _ = std::fs::remove_dir_all(run_dir);
             }
         })?;
-        if let (Budget::Epochs(epochs), false) = (config.budget, resume) {
-            let frames = data.train_size().frames;
-            let total = (epochs * (frames / config.clip_len.max(1)) as u64)
-                .max(config.schedule.warmup_steps + 1);
-            state.schedule = Schedule::new(config.schedule, total)?;
-        }
         let loader = ClipLoader::new(
             Arc::new(data.train.clone()),
             &config.clip_config(),
@@ -147,7 +154,13 @@ where
             .get("seconds")
             .and_then(|v| v.as_f64())
             .unwrap_or(0.0);
-        Ok(Self {
+        if resume {
+            // The budget (and the other flags a resume may change) hold for the rest of the
+            // run, so a later resume without them goes on with them.
+            state.config = config_json(&config)?;
+        }
+        let resumed_at = resume.then_some(state.step);
+        let mut trainer = Self {
             config,
             device,
             run_dir: run_dir.to_path_buf(),
@@ -160,8 +173,11 @@ where
             val_log,
             started: Instant::now(),
             seconds_before,
+            resumed_at,
             last_validation: None,
-        })
+        };
+        trainer.fit_schedule()?;
+        Ok(trainer)
     }
 
     /// The sequences the run trains and validates on.
@@ -185,20 +201,28 @@ where
             {
                 self.validate(progress)?;
                 last_val = self.elapsed();
-                self.refit_schedule();
+                self.fit_schedule()?;
             }
         }
         if self.last_validation.map(|v| v.0) != Some(self.state.step) {
             self.validate(progress)?;
         }
         self.save()?;
+        let since_resume = self.resumed_at.map(|from| {
+            let stretch = Stretch {
+                steps: self.state.step - from,
+                seconds: self.started.elapsed().as_secs_f64(),
+            };
+            (from, stretch)
+        });
         Ok(RunSummary {
             steps: self.state.step,
+            seconds: self.elapsed(),
+            since_resume,
             validation: self.last_validation.map(|v| v.1),
             best: self.state.best,
             non_finite: self.state.non_finite.total,
             unreadable_clips: self.loader.stats().skipped.skipped,
-            seconds: self.started.elapsed().as_secs_f64(),
             run_dir: self.run_dir.clone(),
         })
     }
@@ -275,25 +299,37 @@ where
             });
         }
         if self.state.step == PROBE_STEPS {
-            self.refit_schedule();
+            self.fit_schedule()?;
         }
         Ok(())
     }
 
-    /// With a wall-clock budget, sets the schedule's length from the time per step so far.
-    fn refit_schedule(&mut self) {
-        let Budget::Minutes(minutes) = self.config.budget else {
-            return;
-        };
-        let done = self.state.step.max(1);
-        let per_step = self.elapsed() / done as f64;
-        let left = (minutes - self.elapsed() / 60.0).max(0.0);
-        if let Ok(more) = fit_to_budget(left, per_step) {
-            let total = (done + more).max(self.state.schedule.config.warmup_steps + 1);
-            if let Ok(s) = Schedule::new(self.state.schedule.config, total) {
-                self.state.schedule = s;
+    /// Fits the schedule to the run's length under its budget ([`Schedule::refit`]), which a
+    /// resume may have changed. A wall-clock budget is turned into steps at the time per step
+    /// so far, once [`PROBE_STEPS`] steps have measured it.
+    fn fit_schedule(&mut self) -> Result<()> {
+        let done = self.state.step;
+        let total = match self.config.budget {
+            Budget::Steps(n) => n,
+            Budget::Epochs(epochs) => {
+                let frames = self.data.train_size().frames;
+                epochs * (frames / self.config.clip_len.max(1)) as u64
             }
-        }
+            Budget::Minutes(minutes) => {
+                if done < PROBE_STEPS {
+                    return Ok(());
+                }
+                let per_step = self.elapsed() / done as f64;
+                let left = (minutes - self.elapsed() / 60.0).max(0.0);
+                match fit_to_budget(left, per_step) {
+                    Ok(more) => done + more,
+                    // Less than a step left: the run ends at once.
+                    Err(_) => return Ok(()),
+                }
+            }
+        };
+        self.state.schedule = self.state.schedule.refit(done, total)?;
+        Ok(())
     }
 
     fn finished(&self) -> bool {
@@ -407,13 +443,12 @@ where
 
 fn fresh_state(config: &TrainConfig) -> Result<TrainState> {
     let total = match config.budget {
-        Budget::Steps(n) => n,
+        Budget::Steps(n) => n.max(1),
         // Refitted after the probe steps.
         Budget::Minutes(_) => 100_000,
-        // Set from the data's size once it is loaded.
-        Budget::Epochs(_) => 0,
+        // Fitted to the data's size once it is loaded.
+        Budget::Epochs(_) => 1,
     };
-    let total = total.max(config.schedule.warmup_steps + 1);
     Ok(TrainState {
         step: 0,
         epoch: 0,
@@ -421,10 +456,14 @@ fn fresh_state(config: &TrainConfig) -> Result<TrainState> {
         sampler: serde_json::json!({ "position": 0 }),
         schedule: Schedule::new(config.schedule, total)?,
         non_finite: NonFiniteCounters::default(),
-        config: serde_json::to_value(config)
-            .map_err(|e| TrainError::InvalidInput(e.to_string()))?,
+        config: config_json(config)?,
         best: None,
     })
+}
+
+/// The run configuration as `state.json` records it.
+fn config_json(config: &TrainConfig) -> Result<serde_json::Value> {
+    serde_json::to_value(config).map_err(|e| TrainError::InvalidInput(e.to_string()))
 }
 
 /// The network of the checkpoint folder `init`, which must have the run's architecture (that

@@ -175,6 +175,51 @@ fn a_validated_run_keeps_its_best_network_for_inference() {
 }
 
 #[test]
+fn budgets_that_cannot_end_a_run_are_refused_in_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    for budget in [
+        &["--minutes", "NaN"][..],
+        &["--minutes", "inf"],
+        &["--minutes", "0"],
+        &["--minutes=-1"],
+        &["--epochs", "0"],
+        &["--max-steps", "0"],
+    ] {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_train"))
+            .args(["--preset", "tiny", "--quiet", "--out"])
+            .arg(&run)
+            .args(budget)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        // Before the fix `--minutes NaN` trained for ever.
+        let start = Instant::now();
+        let status = loop {
+            if let Some(status) = child.try_wait().unwrap() {
+                break status;
+            }
+            if start.elapsed() > Duration::from_secs(60) {
+                child.kill().unwrap();
+                panic!("{budget:?} did not stop");
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        let mut err = String::new();
+        std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err).unwrap();
+        assert_eq!(status.code(), Some(2), "{budget:?}: {err}");
+        let first = err.lines().next().unwrap_or_default();
+        let flag = budget[0].split('=').next().unwrap();
+        assert!(
+            first.starts_with("error: invalid value") && first.contains(flag),
+            "{budget:?}: {err}"
+        );
+        assert!(!run.exists(), "{budget:?} made a run folder");
+    }
+}
+
+#[test]
 fn a_resume_whose_data_set_is_gone_names_the_run_and_the_data_set() {
     let dir = tempfile::tempdir().unwrap();
     let (data, run) = (dir.path().join("data"), dir.path().join("run"));
