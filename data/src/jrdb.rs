@@ -19,7 +19,8 @@ use serde::Deserialize;
 
 use crate::error::{DataError, Result};
 use crate::geometry::BBox;
-use crate::mot::{parse_box, parse_float, parse_int, read_text, split_fields, write_text};
+use crate::mot::{parse_box, parse_float, parse_frame, parse_int, split_fields};
+use crate::text::{read_text, write_text};
 
 /// Width of the JRDB stitched panorama in pixels (`calibration/defaults.yaml`).
 pub const STITCHED_WIDTH: u32 = 3760;
@@ -254,9 +255,7 @@ fn tracking_row(f: &[&str]) -> std::result::Result<TrackingRow, String> {
     if f.len() < 10 {
         return Err(format!("expected at least 10 fields, found {}", f.len()));
     }
-    let frame = parse_int(f[0]).map_err(|m| format!("frame: {m}"))?;
-    let frame = u32::try_from(frame)
-        .map_err(|_| format!("frame must be a 0-based frame number, found {frame}"))?;
+    let frame = parse_frame(f[0], 0)?;
     let id = parse_int(f[1]).map_err(|m| format!("id: {m}"))?;
     let truncation = parse_float(f[3]).map_err(|m| format!("truncation: {m}"))?;
     let occlusion = parse_float(f[4]).map_err(|m| format!("occlusion: {m}"))?;
@@ -418,7 +417,20 @@ mod tests {
         let e = parse_tracking("\n-1 1 Pedestrian 0 0 -1 1 2 3 4\n", p())
             .unwrap_err()
             .to_string();
-        assert!(e.starts_with("labels/seq.json:2: frame must be"), "{e}");
+        assert_eq!(
+            e,
+            "labels/seq.json:2: frame -1 is out of range: frames are numbered from 0 to 4294967295"
+        );
+    }
+
+    #[test]
+    fn labels_with_a_byte_order_mark_are_read() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("seq.json");
+        let json =
+            r#"{"labels": {"000003.jpg": [{"label_id": "pedestrian:1", "box": [0, 0, 1, 1]}]}}"#;
+        std::fs::write(&path, format!("\u{feff}{json}")).unwrap();
+        assert_eq!(read_stitched_labels(&path).unwrap()[0].frame, 3);
     }
 
     proptest! {

@@ -14,6 +14,7 @@ pub mod preview;
 pub mod rng;
 pub mod sequence;
 pub mod synth;
+pub mod text;
 
 pub use error::{DataError, Result};
 pub use geometry::BBox;

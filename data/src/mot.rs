@@ -13,6 +13,7 @@ use std::path::Path;
 
 use crate::error::{DataError, Result};
 use crate::geometry::BBox;
+use crate::text::{read_text, write_text};
 
 /// One ground-truth box: `frame,id,x,y,w,h,flag,class,visibility`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -262,19 +263,6 @@ fn set_seqinfo_key(info: &mut SeqInfo, key: &str, value: &str) -> std::result::R
     Ok(())
 }
 
-/// Reads a whole text file, naming it in the error.
-pub(crate) fn read_text(path: &Path) -> Result<String> {
-    std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))
-}
-
-/// Writes a whole text file, creating the parent folders.
-pub(crate) fn write_text(path: &Path, text: &str) -> Result<()> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
-    }
-    std::fs::write(path, text).map_err(|e| DataError::io(path, e))
-}
-
 /// Parses each non-blank line of `text` with `row`, which gets the line's fields (at least
 /// `min_fields` of them); errors carry the file and line.
 fn parse_rows<T>(
@@ -316,13 +304,24 @@ pub(crate) fn split_fields<'a>(line: &'a str, fields: &mut Vec<&'a str>) {
 /// The common first six columns: frame (≥ 1), id, and a box with finite corner and finite,
 /// non-negative size.
 fn frame_id_box(f: &[&str]) -> std::result::Result<(u32, i64, BBox), String> {
-    let frame = parse_int(f[0]).map_err(|m| format!("frame: {m}"))?;
-    let frame = u32::try_from(frame)
-        .ok()
-        .filter(|&v| v >= 1)
-        .ok_or_else(|| format!("frame must be a 1-based frame number, found {frame}"))?;
+    let frame = parse_frame(f[0], 1)?;
     let id = parse_int(f[1]).map_err(|m| format!("id: {m}"))?;
     Ok((frame, id, parse_box(&f[2..6])?))
+}
+
+/// Parses a frame number numbered from `first` (1 for MOTChallenge, 0 for JRDB), at most
+/// `u32::MAX`.
+pub(crate) fn parse_frame(s: &str, first: u32) -> std::result::Result<u32, String> {
+    let frame = parse_int(s).map_err(|m| format!("frame: {m}"))?;
+    u32::try_from(frame)
+        .ok()
+        .filter(|&v| v >= first)
+        .ok_or_else(|| {
+            format!(
+                "frame {frame} is out of range: frames are numbered from {first} to {}",
+                u32::MAX
+            )
+        })
 }
 
 /// Parses `x, y, w, h`, requiring finite values and a non-negative size.
@@ -441,7 +440,14 @@ mod tests {
                 "1,1,0,0,1,1\n1,2,0,0,1\n",
                 "x/gt.txt:2: expected at least 6 fields",
             ),
-            ("0,1,0,0,1,1\n", "x/gt.txt:1: frame must be"),
+            (
+                "0,1,0,0,1,1\n",
+                "x/gt.txt:1: frame 0 is out of range: frames are numbered from 1 to 4294967295",
+            ),
+            (
+                "1099511627776,1,0,0,1,1\n",
+                "x/gt.txt:1: frame 1099511627776 is out of range: frames are numbered from 1 to 4294967295",
+            ),
             ("1,1,0,0,-1,1\n", "x/gt.txt:1: negative box size"),
             ("1,1,0,nan,1,1\n", "x/gt.txt:1: y: non-finite"),
             ("1,a,0,0,1,1\n", "x/gt.txt:1: id: not a number"),
@@ -568,6 +574,23 @@ mod tests {
             let want: f64 = s.parse().unwrap();
             prop_assert_eq!(parse_float(&s).unwrap().to_bits(), want.to_bits());
         }
+    }
+
+    #[test]
+    fn files_with_a_byte_order_mark_are_read_and_bad_utf8_names_the_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("gt.txt");
+        std::fs::write(&path, b"\xEF\xBB\xBF1,1,0,0,1,1\n").unwrap();
+        assert_eq!(read_gt(&path).unwrap()[0].frame, 1);
+        assert_eq!(read_results(&path).unwrap()[0].id, 1);
+        std::fs::write(&path, b"\xEF\xBB\xBF[Sequence]\nseqLength=4\n").unwrap();
+        assert_eq!(read_seqinfo(&path).unwrap().seq_length, Some(4));
+        std::fs::write(&path, b"1,1,0,0,1,1\n2,1,0,0,1,1\xFF\n").unwrap();
+        let e = read_gt(&path).unwrap_err().to_string();
+        assert!(
+            e.ends_with("gt.txt:2: invalid UTF-8 (byte 0xff at byte 12 of the line)"),
+            "{e}"
+        );
     }
 
     #[test]

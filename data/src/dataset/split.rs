@@ -156,8 +156,7 @@ pub fn parse_name_list(text: &str, path: &Path) -> Result<Vec<String>> {
 
 /// Reads a name list file.
 pub fn read_name_list(path: &Path) -> Result<Vec<String>> {
-    let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
-    parse_name_list(&text, path)
+    parse_name_list(&crate::text::read_text(path)?, path)
 }
 
 fn sub_folders(dir: &Path) -> Result<Vec<String>> {
