@@ -2,7 +2,9 @@
 //! to `0..G` and `0..T`) and their IoU matrix, after TrackEval's `MotChallenge2DBox`
 //! preprocessing.
 //!
-//! Everything lives in flat buffers indexed by frame, so the metrics allocate nothing per frame.
+//! Everything lives in flat buffers, so the metrics allocate nothing per frame. Only frames
+//! with at least one box are stored: a frame without any adds nothing to any metric (every
+//! TrackEval metric skips it or adds zeros), so memory follows the boxes read, not `seqLength`.
 
 use std::path::PathBuf;
 
@@ -89,7 +91,7 @@ impl Source {
 
     /// The 1-based line of the `row`-th non-blank line (read again: only on the error path).
     fn line_of_row(&self, row: u32) -> Option<usize> {
-        let text = std::fs::read_to_string(&self.path).ok()?;
+        let text = omnitrack_data::text::read_text(&self.path).ok()?;
         text.lines()
             .enumerate()
             .filter(|(_, l)| !l.trim().is_empty())
@@ -134,12 +136,14 @@ impl Frame<'_> {
 /// One preprocessed sequence.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct SeqData {
-    /// Number of frames.
+    /// Number of frames (`seqLength`), with or without boxes.
     pub num_frames: usize,
     /// Number of distinct ground-truth ids `G`.
     pub num_gt_ids: usize,
     /// Number of distinct tracker ids `T`.
     pub num_trk_ids: usize,
+    /// The frame index of each stored frame, increasing.
+    frame_index: Vec<u32>,
     gt_start: Vec<usize>,
     gt_ids: Vec<u32>,
     trk_start: Vec<usize>,
@@ -153,37 +157,57 @@ impl SeqData {
     /// removes tracker boxes on distractors and ignored ground truth (per `preproc`), and
     /// relabels the ids.
     pub fn build(input: &SeqInput, preproc: Preproc) -> Result<Self> {
-        let f = input.num_frames as usize;
+        let f = input.num_frames;
         let gt_order = group_by_frame(&input.gt, |b| (b.frame, b.row), f, &input.gt_source)?;
         let trk_order = group_by_frame(&input.trk, |b| (b.frame, b.row), f, &input.trk_source)?;
-        let mut b = Builder::new(f, input.gt.len(), input.trk.len());
+        let mut frames: Vec<u32> = gt_order
+            .frames
+            .iter()
+            .chain(&trk_order.frames)
+            .copied()
+            .collect();
+        frames.sort_unstable();
+        frames.dedup();
+        let mut b = Builder::new(frames.len(), input.gt.len(), input.trk.len());
         let mut ids = Vec::new();
-        for t in 0..f {
-            let g: &[usize] = &gt_order.rows[gt_order.start[t]..gt_order.start[t + 1]];
-            let k: &[usize] = &trk_order.rows[trk_order.start[t]..trk_order.start[t + 1]];
+        for &t in &frames {
+            let (g, k) = (gt_order.rows_of(t), trk_order.rows_of(t));
             ids.clear();
             ids.extend(g.iter().map(|&r| (input.gt[r].id, input.gt[r].row)));
-            check_unique(&mut ids, &input.gt_source, t as u32, "ground truth")?;
+            check_unique(&mut ids, &input.gt_source, t, "ground truth")?;
             ids.clear();
             ids.extend(k.iter().map(|&r| (input.trk[r].id, input.trk[r].row)));
-            check_unique(&mut ids, &input.trk_source, t as u32, "tracker")?;
-            b.push_frame(input, preproc, t as u32, g, k)?;
+            check_unique(&mut ids, &input.trk_source, t, "tracker")?;
+            b.push_frame(input, preproc, t, g, k)?;
         }
-        Ok(b.finish(f))
+        Ok(b.finish(f as usize, frames))
     }
 
-    /// The boxes of frame index `t`.
-    pub fn frame(&self, t: usize) -> Frame<'_> {
-        Frame {
-            gt: &self.gt_ids[self.gt_start[t]..self.gt_start[t + 1]],
-            trk: &self.trk_ids[self.trk_start[t]..self.trk_start[t + 1]],
-            sim: &self.sim[self.sim_start[t]..self.sim_start[t + 1]],
+    /// The boxes of frame index `t` (none when it has none).
+    pub fn frame(&self, t: u32) -> Frame<'_> {
+        match self.frame_index.binary_search(&t) {
+            Ok(i) => self.stored(i),
+            Err(_) => Frame {
+                gt: &[],
+                trk: &[],
+                sim: &[],
+            },
         }
     }
 
-    /// All frames in order.
+    /// The frames with at least one box before preprocessing, in order; the others add
+    /// nothing to any metric.
     pub fn frames(&self) -> impl Iterator<Item = Frame<'_>> {
-        (0..self.num_frames).map(|t| self.frame(t))
+        (0..self.frame_index.len()).map(|i| self.stored(i))
+    }
+
+    /// The `i`-th stored frame.
+    fn stored(&self, i: usize) -> Frame<'_> {
+        Frame {
+            gt: &self.gt_ids[self.gt_start[i]..self.gt_start[i + 1]],
+            trk: &self.trk_ids[self.trk_start[i]..self.trk_start[i + 1]],
+            sim: &self.sim[self.sim_start[i]..self.sim_start[i + 1]],
+        }
     }
 
     /// Number of ground-truth boxes over the sequence.
@@ -215,43 +239,55 @@ fn counts(ids: &[u32], n: usize) -> Vec<f64> {
     c
 }
 
-/// Row indices grouped by frame (file order kept within a frame).
+/// Row indices grouped by frame (file order kept within a frame), for the frames with a box:
+/// the rows of `frames[i]` are `rows[start[i]..start[i + 1]]`.
 struct Grouped {
+    frames: Vec<u32>,
     start: Vec<usize>,
     rows: Vec<usize>,
 }
 
-/// `key` gives a box's frame index and file row.
+impl Grouped {
+    /// The rows of frame index `t` (none when it has no box).
+    fn rows_of(&self, t: u32) -> &[usize] {
+        match self.frames.binary_search(&t) {
+            Ok(i) => &self.rows[self.start[i]..self.start[i + 1]],
+            Err(_) => &[],
+        }
+    }
+}
+
+/// `key` gives a box's frame index and file row; every frame index must be below `f`.
 fn group_by_frame<T>(
     boxes: &[T],
     key: impl Fn(&T) -> (u32, u32),
-    f: usize,
+    f: u32,
     src: &Source,
 ) -> Result<Grouped> {
-    let mut start = vec![0usize; f + 1];
-    for b in boxes {
-        let (t, row) = key(b);
-        if t as usize >= f {
-            let msg = format!(
-                "frame outside the sequence ({f} frames, numbered from {})",
-                src.frame_base
-            );
-            return Err(src.error(row, t, &msg).into());
+    if let Some((t, row)) = boxes.iter().map(&key).find(|&(t, _)| t >= f) {
+        let msg = format!(
+            "frame outside the sequence ({f} frames, numbered from {})",
+            src.frame_base
+        );
+        return Err(src.error(row, t, &msg).into());
+    }
+    let mut rows: Vec<usize> = (0..boxes.len()).collect();
+    // Stable: file order within a frame.
+    rows.sort_by_key(|&r| key(&boxes[r]).0);
+    let (mut frames, mut start) = (Vec::new(), Vec::new());
+    for (i, &r) in rows.iter().enumerate() {
+        let t = key(&boxes[r]).0;
+        if frames.last() != Some(&t) {
+            frames.push(t);
+            start.push(i);
         }
-        let t = t as usize;
-        start[t + 1] += 1;
     }
-    for t in 0..f {
-        start[t + 1] += start[t];
-    }
-    let mut next = start.clone();
-    let mut rows = vec![0; boxes.len()];
-    for (r, b) in boxes.iter().enumerate() {
-        let t = key(b).0 as usize;
-        rows[next[t]] = r;
-        next[t] += 1;
-    }
-    Ok(Grouped { start, rows })
+    start.push(rows.len());
+    Ok(Grouped {
+        frames,
+        start,
+        rows,
+    })
 }
 
 /// TrackEval rejects an id that appears twice in one frame.
@@ -300,6 +336,7 @@ struct Builder {
 }
 
 impl Builder {
+    /// Room for `f` stored frames.
     fn new(f: usize, n_gt: usize, n_trk: usize) -> Self {
         let mut data = SeqData::default();
         for v in [&mut data.gt_start, &mut data.trk_start, &mut data.sim_start] {
@@ -394,10 +431,11 @@ impl Builder {
         })
     }
 
-    fn finish(mut self, f: usize) -> SeqData {
+    fn finish(mut self, f: usize, frame_index: Vec<u32>) -> SeqData {
         let (gt_ids, ng) = relabel(&self.raw_gt);
         let (trk_ids, nt) = relabel(&self.raw_trk);
         self.data.num_frames = f;
+        self.data.frame_index = frame_index;
         self.data.gt_ids = gt_ids;
         self.data.trk_ids = trk_ids;
         self.data.num_gt_ids = ng;
@@ -506,6 +544,49 @@ pub(crate) mod tests {
         assert_eq!(d.frame(2).gt, [2, 1]);
         assert_eq!(d.frame(1).trk, [0]);
         assert_eq!(d.gt_counts(), [1.0, 1.0, 1.0]);
+    }
+
+    #[test]
+    fn only_frames_with_a_box_are_stored() {
+        let b = [0.0, 0.0, 4.0, 4.0];
+        let inp = input(
+            u32::MAX,
+            vec![g(5, 1, b), g(4_000_000_000, 1, b)],
+            vec![k(5, 2, b)],
+        );
+        let d = SeqData::build(&inp, Preproc::None).unwrap();
+        assert_eq!(d.num_frames, u32::MAX as usize);
+        assert_eq!(d.frames().count(), 2);
+        assert_eq!((d.frame(5).gt, d.frame(5).trk), (&[0][..], &[0][..]));
+        assert_eq!(d.frame(4_000_000_000).gt, [0]);
+        assert!(d.frame(6).gt.is_empty() && d.frame(6).sim.is_empty());
+    }
+
+    proptest::proptest! {
+        /// Frames without a box, between the others or after them, change no metric: what
+        /// lets [`SeqData`] leave them out.
+        #[test]
+        fn empty_frames_change_no_metric(
+            boxes in proptest::collection::vec((0u32..6, 0i64..4, 0u8..6, proptest::bool::ANY), 0..24)
+        ) {
+            use crate::combine::SequenceResult;
+            let seq = |spread: u32, num_frames: u32| {
+                let place = |x: u8| [f64::from(x), 0.0, 4.0, 4.0];
+                let mut gt: Vec<GtBox> = Vec::new();
+                let mut trk: Vec<TrkBox> = Vec::new();
+                for &(t, id, x, is_gt) in &boxes {
+                    let t = t * spread;
+                    if is_gt && !gt.iter().any(|b| (b.frame, b.id) == (t, id)) {
+                        gt.push(g(t, id, place(x)));
+                    } else if !is_gt && !trk.iter().any(|b| (b.frame, b.id) == (t, id)) {
+                        trk.push(k(t, id, place(x)));
+                    }
+                }
+                let data = SeqData::build(&input(num_frames, gt, trk), Preproc::None).unwrap();
+                SequenceResult::evaluate(&data).unwrap()
+            };
+            proptest::prop_assert_eq!(seq(1, 6), seq(1000, u32::MAX));
+        }
     }
 
     #[test]
