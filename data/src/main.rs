@@ -56,7 +56,8 @@ struct DataArgs {
     /// Only this sequence (repeatable).
     #[arg(long = "sequence")]
     sequences: Vec<String>,
-    /// Leave out bad frames and ground-truth lines with a warning instead of failing.
+    /// Leave out bad frames (a missing, truncated, empty, undecodable or wrong-size image) and
+    /// bad ground-truth lines, counted in a warning, instead of failing.
     #[arg(long)]
     skip_bad_frames: bool,
     /// JRDB: keep severely and fully occluded boxes too.
@@ -161,8 +162,10 @@ fn parse_format(s: &str) -> std::result::Result<Format, String> {
 /// left out.
 fn load(args: &DataArgs) -> Result<Vec<Loaded>> {
     let format = args.format.unwrap_or_else(|| detect_format(&args.data));
+    // A test split has no ground truth; `infer` reads it too.
     let options = ReadOptions {
         skip_bad_frames: args.skip_bad_frames,
+        require_labels: false,
         visible_only: !args.all_occlusions,
         ..ReadOptions::default()
     };
@@ -187,7 +190,10 @@ fn preview(args: &PreviewArgs) -> Result<()> {
     let loaded = load(&args.data)?;
     for l in &loaded {
         let path = args.out.join(format!("{}.png", l.sequence.name));
-        write_preview(&l.sequence, args.frames, &path)?;
+        let skipped = write_preview(&l.sequence, args.frames, args.data.skip_bad_frames, &path)?;
+        if !skipped.is_empty() {
+            eprintln!("warning: {}: {skipped}", l.sequence.name);
+        }
         eprintln!("wrote {}", path.display());
     }
     Ok(())
@@ -284,7 +290,7 @@ fn synth(args: &SynthArgs) -> Result<()> {
 
 fn write_sequence_preview(sequence: SynthSequence, out: &Path) -> Result<()> {
     let path = out.join(format!("{}.preview.png", sequence.name()));
-    write_preview(&sequence.into_sequence()?, 6, &path)?;
+    write_preview(&sequence.into_sequence()?, 6, false, &path)?;
     Ok(())
 }
 

@@ -6,6 +6,7 @@ use std::path::Path;
 use font8x8::UnicodeFonts;
 use image::{Rgb, RgbImage};
 
+use crate::dataset::Warnings;
 use crate::error::{DataError, Result};
 use crate::rng::mix64;
 use crate::sequence::{Annotation, Sequence};
@@ -23,22 +24,35 @@ pub fn spread_frames(len: usize, count: usize) -> Vec<usize> {
 }
 
 /// The frames `indices` of `sequence`, stacked top to bottom, with their annotations drawn.
-/// A frame that cannot be loaded is an error naming it.
-pub fn contact_sheet(sequence: &Sequence, indices: &[usize]) -> Result<RgbImage> {
-    let (w, h) = (sequence.width, sequence.height);
-    let n = indices.len() as u32;
-    if n == 0 {
-        return Err(DataError::invalid(&sequence.name, "no frames to preview"));
-    }
-    let mut sheet = RgbImage::from_pixel(w, n * h + (n - 1) * GAP, Rgb([255, 255, 255]));
-    for (k, &i) in indices.iter().enumerate() {
+/// A frame that cannot be loaded ([`Sequence::load_frame`]) is an error naming it or, with
+/// `skip_bad_frames`, left off the sheet and counted in the returned [`Warnings`].
+pub fn contact_sheet(
+    sequence: &Sequence,
+    indices: &[usize],
+    skip_bad_frames: bool,
+) -> Result<(RgbImage, Warnings)> {
+    let mut skipped = Warnings::default();
+    let mut shown = Vec::with_capacity(indices.len());
+    for &i in indices {
         let frame = sequence.frames.get(i).ok_or_else(|| {
             DataError::invalid(
                 &sequence.name,
                 format!("frame index {i} outside its {} frames", sequence.len()),
             )
         })?;
-        let mut image = sequence.load_frame(frame)?;
+        match sequence.load_frame(frame) {
+            Ok(image) => shown.push((frame, image)),
+            Err(e) if skip_bad_frames => skipped.note(&e),
+            Err(e) => return Err(e),
+        }
+    }
+    let (w, h) = (sequence.width, sequence.height);
+    let n = shown.len() as u32;
+    if n == 0 {
+        return Err(DataError::invalid(&sequence.name, "no frames to preview"));
+    }
+    let mut sheet = RgbImage::from_pixel(w, n * h + (n - 1) * GAP, Rgb([255, 255, 255]));
+    for (k, (frame, mut image)) in shown.into_iter().enumerate() {
         for a in &frame.annotations {
             draw_annotation(&mut image, a);
         }
@@ -51,18 +65,29 @@ pub fn contact_sheet(sequence: &Sequence, indices: &[usize]) -> Result<RgbImage>
         );
         image::imageops::replace(&mut sheet, &image, 0, i64::from(k as u32 * (h + GAP)));
     }
-    Ok(sheet)
+    Ok((sheet, skipped))
 }
 
-/// Writes a contact sheet of `count` evenly spread frames of `sequence` as PNG to `path`.
-pub fn write_preview(sequence: &Sequence, count: usize, path: &Path) -> Result<()> {
-    let sheet = contact_sheet(sequence, &spread_frames(sequence.len(), count))?;
+/// Writes a contact sheet of `count` evenly spread frames of `sequence` as PNG to `path`;
+/// returns the frames left off it (see [`contact_sheet`]).
+pub fn write_preview(
+    sequence: &Sequence,
+    count: usize,
+    skip_bad_frames: bool,
+    path: &Path,
+) -> Result<Warnings> {
+    let (sheet, skipped) = contact_sheet(
+        sequence,
+        &spread_frames(sequence.len(), count),
+        skip_bad_frames,
+    )?;
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
     }
     sheet
         .save(path)
-        .map_err(|e| DataError::invalid(path, format!("cannot write PNG: {e}")))
+        .map_err(|e| DataError::invalid(path, format!("cannot write PNG: {e}")))?;
+    Ok(skipped)
 }
 
 /// A bright colour for identity `id`, the same in every frame.
@@ -178,14 +203,50 @@ mod tests {
             frame_rate: 1.0,
             frames,
         };
-        let sheet = contact_sheet(&seq, &[0, 2]).unwrap();
+        let (sheet, skipped) = contact_sheet(&seq, &[0, 2], false).unwrap();
         assert_eq!(sheet.dimensions(), (64, 2 * 16 + GAP));
+        assert!(skipped.is_empty());
         assert!(
-            contact_sheet(&seq, &[5])
+            contact_sheet(&seq, &[5], true)
                 .unwrap_err()
                 .to_string()
                 .contains("outside")
         );
-        assert!(contact_sheet(&seq, &[]).is_err());
+        assert!(contact_sheet(&seq, &[], false).is_err());
+    }
+
+    #[test]
+    fn bad_frames_are_left_off_the_sheet_when_skipping() {
+        let dir = tempfile::tempdir().unwrap();
+        let good = dir.path().join("1.png");
+        RgbImage::from_pixel(8, 4, Rgb([1, 2, 3]))
+            .save(&good)
+            .unwrap();
+        let wrong_size = dir.path().join("2.png");
+        RgbImage::new(4, 4).save(&wrong_size).unwrap();
+        let empty = dir.path().join("3.jpg");
+        std::fs::write(&empty, b"").unwrap();
+        let frames = [good, wrong_size, empty, dir.path().join("4.jpg")]
+            .into_iter()
+            .zip(1..)
+            .map(|(path, number)| Frame {
+                number,
+                timestamp: 0.0,
+                image: ImageSource::Path(path),
+                annotations: vec![],
+            })
+            .collect();
+        let seq = Sequence {
+            name: "s".into(),
+            width: 8,
+            height: 4,
+            frame_rate: 1.0,
+            frames,
+        };
+        let err = contact_sheet(&seq, &[0, 1], false).unwrap_err().to_string();
+        assert!(err.contains("2.png") && err.contains("4x4"), "{err}");
+        let (sheet, skipped) = contact_sheet(&seq, &[0, 1, 2, 3], true).unwrap();
+        assert_eq!((sheet.dimensions(), skipped.skipped), ((8, 4), 3));
+        assert!(contact_sheet(&seq, &[1, 2], true).is_err());
     }
 }

@@ -150,3 +150,73 @@ fn check_decode_treats_a_wrong_size_frame_as_training_does() {
         "{report}"
     );
 }
+
+/// A test split has no `gt/gt.txt`: `check` and `preview` read it as `infer` does. With
+/// `--skip-bad-frames`, `preview` leaves out a truncated, an empty and a wrong-size image, and
+/// counts them, as `check --decode` does.
+#[test]
+fn check_and_preview_read_a_split_without_ground_truth_and_skip_bad_images() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("synth");
+    let made = data()
+        .args([
+            "synth",
+            "--sequences",
+            "1",
+            "--frames",
+            "6",
+            "--width",
+            "128",
+        ])
+        .args(["--height", "32", "--split", "test", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_success(&made);
+    let seq = out.join("synth-test-0000");
+    std::fs::remove_file(seq.join("gt/gt.txt")).unwrap();
+    let check = data()
+        .arg("check")
+        .arg("--data")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_success(&check);
+    let report = String::from_utf8_lossy(&check.stdout);
+    assert!(
+        report.contains("synth-test-0000: 6 frames, 128x32, 0 boxes"),
+        "{report}"
+    );
+
+    let img = |n: u32| seq.join(format!("img1/{n:06}.jpg"));
+    let full = std::fs::read(img(1)).unwrap();
+    std::fs::write(img(1), &full[..full.len() / 2]).unwrap();
+    std::fs::write(img(3), b"").unwrap();
+    image::RgbImage::new(10, 10).save(img(6)).unwrap();
+    let preview = |skip: bool| {
+        let mut c = data();
+        c.args(["preview", "--frames", "6", "--data"]).arg(&out);
+        c.arg("--out").arg(dir.path().join("sheets"));
+        if skip {
+            c.arg("--skip-bad-frames");
+        }
+        c.output().unwrap()
+    };
+    let failed = preview(false);
+    assert!(!failed.status.success());
+    let err = String::from_utf8_lossy(&failed.stderr);
+    assert!(
+        err.contains("000001.jpg") && err.contains("truncated"),
+        "{err}"
+    );
+    let skipped = preview(true);
+    assert_success(&skipped);
+    let err = String::from_utf8_lossy(&skipped.stderr);
+    assert!(err.contains("left out 3 bad item(s)"), "{err}");
+    let sheet = image::open(dir.path().join("sheets/synth-test-0000.png")).unwrap();
+    assert_eq!(
+        sheet.height(),
+        3 * 32 + 2 * 4,
+        "three good frames and two gaps"
+    );
+}

@@ -94,7 +94,13 @@ pub struct Warnings {
 impl Warnings {
     /// Records one left-out item.
     pub fn note(&mut self, err: &DataError) {
-        self.skipped += 1;
+        self.note_run(err, 1);
+    }
+
+    /// Records `count` left-out items of one kind (a run of missing images), `err` describing
+    /// them all.
+    pub fn note_run(&mut self, err: &DataError, count: u64) {
+        self.skipped += usize::try_from(count).unwrap_or(usize::MAX);
         if self.messages.len() < KEPT_MESSAGES {
             self.messages.push(err.to_string());
         }
@@ -148,8 +154,13 @@ impl<'a> Guard<'a> {
 
     /// `Err(err)` when not skipping; otherwise counts `err` and returns `Ok`.
     pub(crate) fn bad(&mut self, err: DataError) -> Result<()> {
+        self.bad_run(err, 1)
+    }
+
+    /// As [`Guard::bad`] for `count` bad items that `err` describes together.
+    pub(crate) fn bad_run(&mut self, err: DataError, count: u64) -> Result<()> {
         if self.skip {
-            self.warnings.note(&err);
+            self.warnings.note_run(&err, count);
             Ok(())
         } else {
             Err(err)

@@ -5,14 +5,20 @@
 //! Images are matched to frames by the number in their file name (`000001.jpg` is frame 1; a
 //! folder numbered from 0 is shifted by one); a folder whose names are not numbers is taken in
 //! sorted order. Frame rate 30 is assumed when `seqinfo.ini` has none.
+//!
+//! As in TrackEval, `seqLength` gives the frames `1..=seqLength`; a frame without its image is a
+//! missing image (an error, or skipped and counted with `skip_bad_frames`), so a `seqLength`
+//! beyond the last image is refused naming the field. Memory follows the images and boxes that
+//! exist, never `seqLength` alone.
 
-use std::collections::HashSet;
+use std::collections::{BTreeMap, HashSet};
 use std::path::{Path, PathBuf};
 
 use super::{Guard, Loaded, ReadOptions, Warnings};
 use crate::error::{DataError, Result};
 use crate::mot::{GtRow, parse_gt, read_seqinfo};
 use crate::sequence::{Annotation, Frame, ImageSource, Sequence};
+use crate::text::read_text;
 
 /// Frame rate assumed when `seqinfo.ini` has no `frameRate`.
 pub const DEFAULT_FRAME_RATE: f64 = 30.0;
@@ -37,29 +43,41 @@ pub fn read_mot_sequence(dir: &Path, options: &ReadOptions) -> Result<Loaded> {
     let mut annotations = read_annotations(&gt_path, length, options, &mut guard)?;
     let (width, height) = match (info.im_width, info.im_height) {
         (Some(w), Some(h)) if w > 0 && h > 0 => (w, h),
-        _ => first_image_size(&images, &info_path)?,
+        _ => first_image_size(&images, options.skip_bad_frames, &info_path)?,
     };
     let frame_rate = info
         .frame_rate
         .filter(|r| *r > 0.0)
         .unwrap_or(DEFAULT_FRAME_RATE);
-    let mut frames = Vec::with_capacity(length as usize);
-    for (k, image) in images.into_iter().enumerate() {
-        let number = k as u32 + 1;
-        let Some(path) = image else {
-            let expected = image_dir.join(format!("{number:06}{}", info.image_ext()));
-            guard.bad(DataError::invalid(
-                &expected,
-                format!("missing image of frame {number}"),
-            ))?;
-            continue;
-        };
+    let missing = |number: u32| {
+        let expected = image_dir.join(format!("{number:06}{}", info.image_ext()));
+        DataError::invalid(&expected, format!("missing image of frame {number}"))
+    };
+    let last = images.last().map_or(0, |(n, _)| *n);
+    let mut frames = Vec::with_capacity(images.len());
+    let mut next = 1;
+    for (number, path) in images {
+        if number > next {
+            guard.bad_run(missing(next), u64::from(number - next))?;
+        }
+        next = number + 1;
         frames.push(Frame {
             number,
             timestamp: f64::from(number - 1) / frame_rate,
             image: ImageSource::Path(path),
-            annotations: std::mem::take(&mut annotations[k]),
+            annotations: annotations.remove(&number).unwrap_or_default(),
         });
+    }
+    if last < length {
+        let m = if last == 0 {
+            format!("seqLength {length}, but no frame of 1 to {length} has an image")
+        } else {
+            format!(
+                "seqLength {length} is beyond the last image (frame {last}): frames {} to {length} have none",
+                last + 1
+            )
+        };
+        guard.bad_run(DataError::invalid(&info_path, m), u64::from(length - last))?;
     }
     let sequence = Sequence {
         name,
@@ -80,8 +98,8 @@ pub(crate) fn folder_name(dir: &Path) -> String {
     )
 }
 
-/// The image of each frame `1..=length` (`None` where missing).
-fn frame_images(dir: &Path, ext: &str, length: u32) -> Result<Vec<Option<PathBuf>>> {
+/// The frame number and image of each frame of `1..=length` that has one, in frame order.
+fn frame_images(dir: &Path, ext: &str, length: u32) -> Result<Vec<(u32, PathBuf)>> {
     let ext = ext.trim_start_matches('.').to_ascii_lowercase();
     let entries = std::fs::read_dir(dir).map_err(|e| DataError::io(dir, e))?;
     let mut files = Vec::new();
@@ -108,18 +126,21 @@ fn frame_images(dir: &Path, ext: &str, length: u32) -> Result<Vec<Option<PathBuf
                 .and_then(|s| s.parse().ok())
         })
         .collect();
-    let mut slots = vec![None; length as usize];
     match numbers {
         Some(numbers) => {
             let base = u64::from(numbers.iter().min() == Some(&0));
-            for (path, n) in files.into_iter().zip(numbers) {
-                let slot = usize::try_from(n + base)
-                    .ok()
-                    .and_then(|f| f.checked_sub(1));
-                if let Some(s) = slot.and_then(|s| slots.get_mut(s)) {
-                    *s = Some(path);
-                }
-            }
+            let mut numbered: Vec<(u32, PathBuf)> = files
+                .into_iter()
+                .zip(numbers)
+                .filter_map(|(path, n)| {
+                    let frame = u32::try_from(n.checked_add(base)?).ok()?;
+                    (1..=length).contains(&frame).then_some((frame, path))
+                })
+                .collect();
+            numbered.sort_by_key(|(n, _)| *n);
+            // `1.jpg` and `000001.jpg` are one frame.
+            numbered.dedup_by_key(|(n, _)| *n);
+            Ok(numbered)
         }
         None => {
             files.sort();
@@ -127,38 +148,52 @@ fn frame_images(dir: &Path, ext: &str, length: u32) -> Result<Vec<Option<PathBuf
                 let m = format!("{} .{ext} images but seqLength is {length}", files.len());
                 return Err(DataError::invalid(dir, m));
             }
-            slots = files.into_iter().map(Some).collect();
+            Ok((1..).zip(files).collect())
         }
     }
-    Ok(slots)
 }
 
-fn first_image_size(images: &[Option<PathBuf>], info_path: &Path) -> Result<(u32, u32)> {
-    let Some(path) = images.iter().flatten().next() else {
-        return Err(DataError::invalid(
-            info_path,
-            "no image to take the size from",
-        ));
-    };
-    image::image_dimensions(path)
-        .map_err(|e| DataError::invalid(path, format!("cannot read image size: {e}")))
+/// The size of the first image, or when skipping bad frames of the first readable one (the
+/// unreadable ones are counted when they are loaded).
+fn first_image_size(
+    images: &[(u32, PathBuf)],
+    skip_bad_frames: bool,
+    info_path: &Path,
+) -> Result<(u32, u32)> {
+    let mut first_error = None;
+    for (_, path) in images {
+        match image::image_dimensions(path) {
+            Ok(size) => return Ok(size),
+            Err(e) => {
+                let e = DataError::invalid(path, format!("cannot read image size: {e}"));
+                if !skip_bad_frames {
+                    return Err(e);
+                }
+                first_error.get_or_insert(e);
+            }
+        }
+    }
+    Err(first_error
+        .unwrap_or_else(|| DataError::invalid(info_path, "no image to take the size from")))
 }
 
-/// Ground truth per frame (index = frame − 1). A missing `gt.txt` gives empty frames unless
-/// labels are required.
+/// Ground truth by frame number (frames without any left out). A missing `gt.txt` gives no
+/// boxes unless labels are required.
 fn read_annotations(
     path: &Path,
     length: u32,
     options: &ReadOptions,
     guard: &mut Guard,
-) -> Result<Vec<Vec<Annotation>>> {
-    let mut per_frame = vec![Vec::new(); length as usize];
-    let text = match std::fs::read_to_string(path) {
+) -> Result<BTreeMap<u32, Vec<Annotation>>> {
+    let mut per_frame = BTreeMap::<u32, Vec<Annotation>>::new();
+    let text = match read_text(path) {
         Ok(text) => text,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound && !options.require_labels => {
+        Err(DataError::Io { error, .. })
+            if error.kind() == std::io::ErrorKind::NotFound && !options.require_labels =>
+        {
             return Ok(per_frame);
         }
-        Err(e) => return Err(DataError::io(path, e)),
+        Err(e) => return Err(e),
     };
     let mut seen = HashSet::new();
     for (i, line) in text.lines().enumerate() {
@@ -174,7 +209,7 @@ fn read_annotations(
                     .is_some_and(|c| !c.contains(&row.class)) => {}
             Ok(Some((row, ann))) => {
                 if seen.insert((row.frame, ann.id)) {
-                    per_frame[row.frame as usize - 1].push(ann);
+                    per_frame.entry(row.frame).or_default().push(ann);
                 } else {
                     let m = format!("id {} appears twice in frame {}", ann.id, row.frame);
                     guard.bad(DataError::parse(path, i + 1, m))?;
@@ -392,6 +427,43 @@ pub(crate) mod tests {
                 .unwrap_err()
                 .to_string()
                 .contains("seqinfo.ini")
+        );
+    }
+
+    #[test]
+    fn a_seq_length_beyond_the_last_image_is_refused_naming_the_field() {
+        let dir = tempfile::tempdir().unwrap();
+        fixture(dir.path(), 3, "1,1,0,0,4,5,1,1,1\n3,1,0,0,4,5,1,1,1\n");
+        let info = dir.path().join("seqinfo.ini");
+        let text = std::fs::read_to_string(&info).unwrap();
+        std::fs::write(&info, text.replace("seqLength=3", "seqLength=4000000000")).unwrap();
+        let err = read(dir.path()).unwrap_err().to_string();
+        assert!(
+            err.contains("seqinfo.ini: seqLength 4000000000 is beyond the last image (frame 3)"),
+            "{err}"
+        );
+        // Skipped, the frames without an image are counted; nothing is allocated for them.
+        let lenient = ReadOptions {
+            skip_bad_frames: true,
+            ..ReadOptions::default()
+        };
+        let loaded = read_mot_sequence(dir.path(), &lenient).unwrap();
+        assert_eq!(loaded.sequence.len(), 3);
+        assert_eq!(loaded.warnings.skipped, 3_999_999_997);
+        assert_eq!(loaded.sequence.annotation_count(), 2);
+    }
+
+    #[test]
+    fn files_with_a_byte_order_mark_are_read() {
+        let dir = tempfile::tempdir().unwrap();
+        fixture(dir.path(), 2, "\u{feff}1,1,0,0,4,5,1,1,1\n");
+        let info = dir.path().join("seqinfo.ini");
+        let text = std::fs::read_to_string(&info).unwrap();
+        std::fs::write(&info, format!("\u{feff}{text}")).unwrap();
+        let s = read(dir.path()).unwrap().sequence;
+        assert_eq!(
+            (s.len(), s.annotation_count(), s.name.as_str()),
+            (2, 1, "seq")
         );
     }
 
