@@ -77,7 +77,7 @@ impl ManagerConfig {
             path: path.to_path_buf(),
             message,
         };
-        let text = std::fs::read_to_string(path).map_err(|e| InferError::io(path, &e))?;
+        let text = omnitrack_data::text::read_text(path)?;
         let tree: serde_json::Value =
             serde_json::from_str(&text).map_err(|e| fail(e.to_string()))?;
         refuse_arrays(&tree, "").map_err(fail)?;
@@ -915,6 +915,12 @@ mod tests {
         assert_eq!(c.ensemble.on_disagreement, Preference::Tbd);
         assert_eq!(c.tbd.high_thresh, TbdConfig::default().high_thresh);
         assert_eq!(c.controller, ControllerConfig::default());
+        // As Windows editors save it, with a byte-order mark.
+        std::fs::write(&path, "\u{feff}{\"duplicate_iou\": 0.25}").unwrap();
+        assert_eq!(
+            ManagerConfig::from_json_file(&path).unwrap().duplicate_iou,
+            0.25
+        );
         for (text, needle) in [
             ("{\n  \"tbd\": {\"new_trak_thresh\": 0.8}\n}", "line 2"),
             ("{\"duplicate_iou\": 1.5}", "duplicate_iou"),

@@ -194,8 +194,8 @@ where
 
 /// Reads and parses a `state.json`.
 pub fn read_state(path: &Path) -> Result<TrainState> {
-    let bytes = fs::read(path).map_err(|e| TrainError::io(path, e))?;
-    serde_json::from_slice(&bytes).map_err(|e| TrainError::Json {
+    let text = omnitrack_data::text::read_text(path)?;
+    serde_json::from_str(&text).map_err(|e| TrainError::Json {
         path: path.to_path_buf(),
         error: e,
     })
@@ -338,6 +338,16 @@ mod tests {
         }
         assert_ne!(weights(&half), initial, "training must change the weights");
         assert_ne!(weights(&half), a);
+    }
+
+    #[test]
+    fn a_state_file_with_a_byte_order_mark_is_read() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(STATE_FILE);
+        let s = state(4);
+        let json = serde_json::to_string(&s).unwrap();
+        fs::write(&path, format!("\u{feff}{json}")).unwrap();
+        assert_eq!(read_state(&path).unwrap(), s);
     }
 
     #[test]

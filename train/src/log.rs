@@ -4,7 +4,7 @@
 
 use crate::durable::replace_file;
 use crate::{Result, TrainError};
-use std::fs::{self, File, OpenOptions};
+use std::fs::{File, OpenOptions};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -54,7 +54,7 @@ pub struct LogTable {
 impl LogTable {
     /// Reads a log written by [`CsvLog`]; malformed lines are errors naming file and line.
     pub fn read(path: &Path) -> Result<Self> {
-        let text = fs::read_to_string(path).map_err(|e| TrainError::io(path, e))?;
+        let text = omnitrack_data::text::read_text(path)?;
         let mut lines = text.lines();
         let header = lines
             .next()
@@ -222,6 +222,7 @@ fn csv_error(path: &Path, line: usize, message: &str) -> TrainError {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::fs;
 
     const COLUMNS: [&str; 3] = ["lr", "loss", "loss_class"];
 
