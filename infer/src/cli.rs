@@ -62,7 +62,8 @@ pub struct Cli {
     /// Track a frame whose image cannot be read (or has another size than its sequence) as a
     /// frame in which nothing was seen, instead of stopping: every track misses it (and ends if
     /// it stays unseen longer than the lost buffer), nothing is written or drawn for it, and the
-    /// count is printed at the end. Default: stop at such a frame, naming the file.
+    /// count is printed at the end. A frame whose image is missing is left out when reading,
+    /// with a warning line that counts it. Default: stop at such a frame, naming the file.
     #[arg(long)]
     pub skip_bad_frames: bool,
 

@@ -54,7 +54,7 @@ fn run(cli: &Cli) -> Result<()> {
     let given = cli
         .input
         .as_deref()
-        .map(|root| read_input(root, cli.format, &cli.seqs))
+        .map(|root| read_input(root, cli.format, &cli.seqs, cli.skip_bad_frames))
         .transpose()?;
     if given.is_none() && cli.format == Some(Format::Jrdb) {
         bail!(
@@ -200,14 +200,21 @@ fn stopped_by(error: InferError, out: &Path) -> anyhow::Error {
     }
 }
 
-/// Reads the sequences of the data-set root `root` (only `seqs` when not empty).
-fn read_input(root: &Path, format: Option<Format>, seqs: &[String]) -> Result<Input> {
+/// Reads the sequences of the data-set root `root` (only `seqs` when not empty). With
+/// `skip_bad_frames` a frame whose image is missing is left out, with a warning line.
+fn read_input(
+    root: &Path,
+    format: Option<Format>,
+    seqs: &[String],
+    skip_bad_frames: bool,
+) -> Result<Input> {
     if !root.is_dir() {
         bail!("{}: input folder not found", root.display());
     }
     let format = format.unwrap_or_else(|| dataset::split::detect_format(root));
     let options = ReadOptions {
         require_labels: false,
+        skip_bad_frames,
         ..ReadOptions::default()
     };
     let all = dataset::split::sequence_names(root, format, &options)?;
@@ -222,8 +229,11 @@ fn read_input(root: &Path, format: Option<Format>, seqs: &[String]) -> Result<In
     let sequences = names
         .iter()
         .map(|name| {
-            let mut sequence =
-                dataset::split::read_sequence(root, name, format, &options)?.sequence;
+            let loaded = dataset::split::read_sequence(root, name, format, &options)?;
+            if !loaded.warnings.is_empty() {
+                eprintln!("warning: {name}: {}", loaded.warnings);
+            }
+            let mut sequence = loaded.sequence;
             sequence.validate(&root.join(name))?;
             // Result files are named after the folder, as the evaluators look them up.
             sequence.name.clone_from(name);
@@ -251,7 +261,7 @@ fn synthetic_input(dir: &Path, seqs: &[String]) -> Result<Input> {
         })?;
     }
     bar.finish_and_clear();
-    read_input(dir, Some(Format::Mot), seqs)
+    read_input(dir, Some(Format::Mot), seqs, false)
 }
 
 /// A progress bar over `frames` frames showing the rate in frames/s (hidden when stderr is not
@@ -341,7 +351,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let root = dir.path().join("data");
         let name = dataset(&root);
-        let input = read_input(&root, None, &[]).unwrap();
+        let input = read_input(&root, None, &[], false).unwrap();
         assert_eq!(input.format, Format::Mot);
         let mut model = GroundTruthModel::new(&input.sequences, 0.03);
         let out = dir.path().join("out");
@@ -369,7 +379,8 @@ mod tests {
         let root = dir.path().join("data");
         let name = dataset(&root);
         std::fs::remove_file(root.join(&name).join("gt").join("gt.txt")).unwrap();
-        let input = read_input(&root, Some(Format::Mot), std::slice::from_ref(&name)).unwrap();
+        let input =
+            read_input(&root, Some(Format::Mot), std::slice::from_ref(&name), false).unwrap();
         assert_eq!(input.sequences[0].annotation_count(), 0);
         let mut model = GroundTruthModel::new(&input.sequences, 0.0);
         let out = dir.path().join("out");
@@ -392,7 +403,7 @@ mod tests {
         let root = dir.path().join("data");
         let (with, without) = (add_sequence(&root, 0), add_sequence(&root, 1));
         std::fs::remove_file(root.join(&without).join("gt").join("gt.txt")).unwrap();
-        let input = read_input(&root, Some(Format::Mot), &[]).unwrap();
+        let input = read_input(&root, Some(Format::Mot), &[], false).unwrap();
         let mut model = GroundTruthModel::new(&input.sequences, 0.0);
         let out = dir.path().join("out");
         let options = TrackOptions::new(Mode::Tbd);
@@ -417,7 +428,7 @@ mod tests {
         let name = dataset(&root);
         let bad = root.join(&name).join("img1").join("000004.jpg");
         std::fs::write(&bad, b"not an image").unwrap();
-        let input = read_input(&root, None, &[]).unwrap();
+        let input = read_input(&root, None, &[], false).unwrap();
         let out = dir.path().join("out");
         let mut model = GroundTruthModel::new(&input.sequences, 0.03);
         let stop = TrackOptions::new(Mode::Auto);
@@ -442,10 +453,26 @@ mod tests {
     }
 
     #[test]
+    fn a_missing_image_stops_the_reading_unless_bad_frames_are_skipped() {
+        let dir = tempfile::tempdir().unwrap();
+        let name = dataset(dir.path());
+        std::fs::remove_file(dir.path().join(&name).join("img1/000004.jpg")).unwrap();
+        let err = read_input(dir.path(), None, &[], false).unwrap_err();
+        let msg = format!("{err:#}");
+        assert!(
+            msg.contains("000004.jpg") && msg.contains("missing image"),
+            "{msg}"
+        );
+        let input = read_input(dir.path(), None, &[], true).unwrap();
+        let numbers: Vec<u32> = input.sequences[0].frames.iter().map(|f| f.number).collect();
+        assert_eq!(numbers, [1, 2, 3, 5, 6, 7, 8, 9, 10]);
+    }
+
+    #[test]
     fn unknown_sequences_are_named() {
         let dir = tempfile::tempdir().unwrap();
         let name = dataset(dir.path());
-        let err = read_input(dir.path(), None, &["other".into()]).unwrap_err();
+        let err = read_input(dir.path(), None, &["other".into()], false).unwrap_err();
         let msg = format!("{err:#}");
         assert!(msg.contains("other") && msg.contains(&name), "{msg}");
     }

@@ -94,8 +94,9 @@ pub struct TrainConfig {
     /// initialisation from `seed`.
     #[serde(default)]
     pub init: Option<PathBuf>,
-    /// Leave out training clips with a frame that cannot be read (counted in the run's
-    /// summary) instead of stopping the run.
+    /// Leave out a missing image or a bad ground-truth line when reading the data set, and
+    /// training clips with a frame that cannot be decoded or has the wrong size (all counted),
+    /// instead of stopping the run.
     #[serde(default)]
     pub skip_bad_frames: bool,
 }

@@ -7,7 +7,7 @@ use omnitrack_data::clip::{ClipConfig, ClipFrame, prepare_frame};
 use omnitrack_data::dataset::split::{
     JRDB_VALIDATION, read_dataset, sequence_names, split_by_names,
 };
-use omnitrack_data::dataset::{Format, ReadOptions};
+use omnitrack_data::dataset::{Format, ReadOptions, Warnings};
 use omnitrack_data::sequence::Sequence;
 use omnitrack_data::synth::{SynthConfig, SynthSequence, SynthSplit};
 
@@ -25,22 +25,29 @@ pub struct RunData {
     pub val_root: PathBuf,
     /// Layout of `val_root`.
     pub format: Format,
+    /// Frames and ground-truth lines left out reading the data set (`skip_bad_frames`).
+    pub skipped: Warnings,
 }
 
 impl RunData {
     /// Loads (or, for synthetic data, generates) the sequences; synthetic validation sequences
     /// are written to `<run>/val-data/` once so they can be scored like any data set. Training
     /// sequences that hold no ground-truth box are an error naming the data set: a network
-    /// trained on them would learn to find nothing.
-    pub fn prepare(source: &DataSource, run_dir: &Path) -> Result<Self> {
+    /// trained on them would learn to find nothing. With `skip_bad_frames` a missing image or a
+    /// bad ground-truth line on disk is left out and counted in [`RunData::skipped`].
+    pub fn prepare(source: &DataSource, skip_bad_frames: bool, run_dir: &Path) -> Result<Self> {
+        let options = ReadOptions {
+            skip_bad_frames,
+            ..ReadOptions::default()
+        };
         let data = match source {
             DataSource::Synthetic {
                 train,
                 val,
                 frames,
                 seed,
-            } => synthetic(*train, *val, *frames, *seed, run_dir),
-            DataSource::Dir { path, format, val } => on_disk(path, format, val),
+            } => synthetic(*train, *val, *frames, *seed, run_dir, &options),
+            DataSource::Dir { path, format, val } => on_disk(path, format, val, &options),
         }?;
         let place = match source {
             DataSource::Synthetic { .. } => "synthetic data".to_string(),
@@ -130,7 +137,14 @@ impl fmt::Display for SplitSize {
     }
 }
 
-fn synthetic(train: u32, val: u32, frames: usize, seed: u64, run_dir: &Path) -> Result<RunData> {
+fn synthetic(
+    train: u32,
+    val: u32,
+    frames: usize,
+    seed: u64,
+    run_dir: &Path,
+    options: &ReadOptions,
+) -> Result<RunData> {
     let config = SynthConfig {
         frames,
         ..SynthConfig::default()
@@ -149,29 +163,34 @@ fn synthetic(train: u32, val: u32, frames: usize, seed: u64, run_dir: &Path) -> 
         }
         names.push(s.name().to_string());
     }
-    let val_seqs = read(&val_root, Format::Mot, &names)?;
+    let (val_seqs, skipped) = read(&val_root, Format::Mot, &names, options)?;
     Ok(RunData {
         train: train_seqs,
         val: val_seqs,
         val_root,
         format: Format::Mot,
+        skipped,
     })
 }
 
-fn on_disk(root: &Path, format: &str, val: &[String]) -> Result<RunData> {
+fn on_disk(root: &Path, format: &str, val: &[String], options: &ReadOptions) -> Result<RunData> {
     let format: Format = format.parse().map_err(TrainError::InvalidInput)?;
-    let names = sequence_names(root, format, &ReadOptions::default())?;
+    let names = sequence_names(root, format, options)?;
     let val = if val.is_empty() {
         default_validation(format, &names)
     } else {
         val.to_vec()
     };
     let split = split_by_names(root, &names, &val)?;
+    let (train, mut skipped) = read(root, format, &split.train, options)?;
+    let (val, val_skipped) = read(root, format, &split.val, options)?;
+    skipped.merge(val_skipped);
     Ok(RunData {
-        train: read(root, format, &split.train)?,
-        val: read(root, format, &split.val)?,
+        train,
+        val,
         val_root: root.to_path_buf(),
         format,
+        skipped,
     })
 }
 
@@ -193,9 +212,22 @@ fn default_validation(format: Format, names: &[String]) -> Vec<String> {
         .collect()
 }
 
-fn read(root: &Path, format: Format, names: &[String]) -> Result<Vec<Sequence>> {
-    let loaded = read_dataset(root, format, Some(names), &ReadOptions::default())?;
-    Ok(loaded.into_iter().map(|l| l.sequence).collect())
+/// The sequences `names` and what was left out reading them.
+fn read(
+    root: &Path,
+    format: Format,
+    names: &[String],
+    options: &ReadOptions,
+) -> Result<(Vec<Sequence>, Warnings)> {
+    let mut skipped = Warnings::default();
+    let sequences = read_dataset(root, format, Some(names), options)?
+        .into_iter()
+        .map(|l| {
+            skipped.merge(l.warnings);
+            l.sequence
+        })
+        .collect();
+    Ok((sequences, skipped))
 }
 
 #[cfg(test)]
@@ -234,7 +266,7 @@ mod tests {
     fn sizes_count_the_sequences_frames_and_boxes_of_each_side() {
         let dir = tempfile::tempdir().unwrap();
         let names = two_sequences(dir.path());
-        let data = RunData::prepare(&source(dir.path(), &names[1]), dir.path()).unwrap();
+        let data = RunData::prepare(&source(dir.path(), &names[1]), false, dir.path()).unwrap();
         let (train, val) = (data.train_size(), data.val_size());
         assert_eq!((train.sequences, train.frames), (1, 4));
         assert_eq!(train.boxes, gt_lines(dir.path(), &names[0]));
@@ -248,11 +280,27 @@ mod tests {
     }
 
     #[test]
+    fn a_missing_image_stops_the_run_unless_bad_frames_are_skipped() {
+        let dir = tempfile::tempdir().unwrap();
+        let names = two_sequences(dir.path());
+        std::fs::remove_file(dir.path().join(&names[0]).join("img1/000002.jpg")).unwrap();
+        let err = RunData::prepare(&source(dir.path(), &names[1]), false, dir.path())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("000002.jpg") && err.contains("missing image"),
+            "{err}"
+        );
+        let data = RunData::prepare(&source(dir.path(), &names[1]), true, dir.path()).unwrap();
+        assert_eq!((data.train_size().frames, data.skipped.skipped), (3, 1));
+    }
+
+    #[test]
     fn training_sequences_without_a_box_are_refused_naming_the_data_set() {
         let dir = tempfile::tempdir().unwrap();
         let names = two_sequences(dir.path());
         std::fs::write(dir.path().join(&names[0]).join("gt/gt.txt"), "").unwrap();
-        let err = RunData::prepare(&source(dir.path(), &names[1]), dir.path()).unwrap_err();
+        let err = RunData::prepare(&source(dir.path(), &names[1]), false, dir.path()).unwrap_err();
         let msg = err.to_string();
         assert!(
             msg.contains(&dir.path().display().to_string())
@@ -261,7 +309,7 @@ mod tests {
             "{msg}"
         );
         // Validating on the empty sequence instead, the run can train, with a warning.
-        let data = RunData::prepare(&source(dir.path(), &names[0]), dir.path()).unwrap();
+        let data = RunData::prepare(&source(dir.path(), &names[0]), false, dir.path()).unwrap();
         let warning = data.warning().unwrap();
         assert!(warning.contains("validation sequences (1 sequence(s), 4 frames, 0 boxes)"));
     }

@@ -152,6 +152,9 @@ fn run(cli: Cli) -> Result<()> {
     if let Some(warning) = data.warning() {
         eprintln!("warning: {warning}");
     }
+    if !data.skipped.is_empty() {
+        eprintln!("warning: reading the data set: {}", data.skipped);
+    }
     let mut progress = Bar::new(cli.quiet);
     let summary = trainer.run(&mut progress)?;
     progress.bar.finish_and_clear();

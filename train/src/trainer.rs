@@ -125,11 +125,12 @@ where
         // same reason a new folder goes again when its data are refused.
         let new_folder = !run_dir.exists();
         std::fs::create_dir_all(run_dir).map_err(|e| TrainError::io(run_dir, e))?;
-        let data = RunData::prepare(&config.data, run_dir).inspect_err(|_| {
-            if new_folder {
-                let _ = std::fs::remove_dir_all(run_dir);
-            }
-        })?;
+        let data =
+            RunData::prepare(&config.data, config.skip_bad_frames, run_dir).inspect_err(|_| {
+                if new_folder {
+                    let _ = std::fs::remove_dir_all(run_dir);
+                }
+            })?;
         if let (Budget::Epochs(epochs), false) = (config.budget, resume) {
             let frames = data.train_size().frames;
             let total = (epochs * (frames / config.clip_len.max(1)) as u64)
