@@ -1,6 +1,7 @@
 //! A long fuzz campaign over every parser of the workspace (`tests::fuzz`).
 //!
 //! `cargo run --release -p tests --example fuzz -- [--cases N] [--seed S] [--target NAME]`
+//! `cargo run --release -p tests --example fuzz -- --target NAME --replay FILE`
 //!
 //! Each parser runs in a child process of its own, so that an abort (which no `catch_unwind`
 //! sees) is found and counted, and so that each peak resident memory (`VmHWM`) is the parser's.
@@ -24,6 +25,7 @@ struct Args {
     cases: u64,
     seed: u64,
     target: Option<String>,
+    replay: Option<std::path::PathBuf>,
 }
 
 fn parse_args() -> Result<Args, String> {
@@ -31,6 +33,7 @@ fn parse_args() -> Result<Args, String> {
         cases: 100_000,
         seed: 1,
         target: None,
+        replay: None,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -44,6 +47,7 @@ fn parse_args() -> Result<Args, String> {
             "--cases" => args.cases = number()?,
             "--seed" => args.seed = number()?,
             "--target" => args.target = Some(value),
+            "--replay" => args.replay = Some(value.into()),
             _ => return Err(format!("unknown option {flag}")),
         }
     }
@@ -58,9 +62,11 @@ fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
-    let result = match &args.target {
-        Some(name) => child(&args, name),
-        None => parent(&args),
+    let result = match (&args.target, &args.replay) {
+        (Some(name), Some(file)) => replay(name, file),
+        (Some(name), None) => child(&args, name),
+        (None, None) => parent(&args),
+        (None, Some(_)) => Err("--replay needs --target".into()),
     };
     match result {
         Ok(true) => ExitCode::SUCCESS,
@@ -223,6 +229,21 @@ fn child(args: &Args, name: &str) -> Result<bool, String> {
     found.peak_kib = peak_kib();
     println!("{}", found.line(name));
     Ok(found.panics + found.unnamed + found.hangs == 0)
+}
+
+/// Runs one kept input again, and prints how it ended and how long it took.
+fn replay(name: &str, file: &std::path::Path) -> Result<bool, String> {
+    let target = targets()
+        .into_iter()
+        .find(|t| t.name == name)
+        .ok_or_else(|| format!("no target {name}"))?;
+    let input = std::fs::read(file).map_err(|e| format!("{}: {e}", file.display()))?;
+    let scratch = Scratch::new().map_err(|e| e.to_string())?;
+    let t0 = Instant::now();
+    let outcome = std::panic::catch_unwind(AssertUnwindSafe(|| target.check(&scratch, &input)));
+    let took = t0.elapsed();
+    println!("{name}: {outcome:?} in {:.2} ms", took.as_secs_f64() * 1e3);
+    Ok(matches!(outcome, Ok(Ok(()))) && took <= SLOW)
 }
 
 /// Writes an input that found something to the temporary folder, and says where.
