@@ -5,6 +5,7 @@
 //! Nothing here depends on Burn: the clip pipeline hands out plain `f32` buffers.
 
 pub mod clip;
+pub mod counting_alloc;
 pub mod dataset;
 pub mod error;
 pub mod geometry;

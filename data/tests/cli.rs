@@ -100,27 +100,32 @@ fn bad_input_exits_non_zero_with_one_line() {
     assert!(err.contains("img1"), "{err}");
 }
 
+/// Writes one synthetic 128×32 test-split sequence of `frames` frames into `out`.
+fn synth_one(out: &std::path::Path, frames: u32) {
+    let made = data()
+        .args([
+            "synth",
+            "--sequences",
+            "1",
+            "--width",
+            "128",
+            "--height",
+            "32",
+        ])
+        .args(["--split", "test", "--frames", &frames.to_string(), "--out"])
+        .arg(out)
+        .output()
+        .unwrap();
+    assert_success(&made);
+}
+
 /// `check --decode` judges a frame as training and `infer` load it: one of another size than its
 /// sequence fails the check naming the file, or, with `--skip-bad-frames`, is counted as left out.
 #[test]
 fn check_decode_treats_a_wrong_size_frame_as_training_does() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("synth");
-    let made = data()
-        .args([
-            "synth",
-            "--sequences",
-            "1",
-            "--frames",
-            "4",
-            "--width",
-            "128",
-        ])
-        .args(["--height", "32", "--split", "test", "--out"])
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert_success(&made);
+    synth_one(&out, 4);
     let frame = out.join("synth-test-0000/img1/000003.jpg");
     image::RgbImage::new(10, 10).save(&frame).unwrap();
     let check = |skip: bool| {
@@ -158,21 +163,7 @@ fn check_decode_treats_a_wrong_size_frame_as_training_does() {
 fn check_and_preview_read_a_split_without_ground_truth_and_skip_bad_images() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("synth");
-    let made = data()
-        .args([
-            "synth",
-            "--sequences",
-            "1",
-            "--frames",
-            "6",
-            "--width",
-            "128",
-        ])
-        .args(["--height", "32", "--split", "test", "--out"])
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert_success(&made);
+    synth_one(&out, 6);
     let seq = out.join("synth-test-0000");
     std::fs::remove_file(seq.join("gt/gt.txt")).unwrap();
     let check = data()

@@ -2,61 +2,37 @@
 //! allocator counts the bytes live at the peak while one sequence with a handful of boxes is
 //! evaluated, with a `seqLength` of 3, 10^7 and 4·10^9.
 
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::Path;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use omnitrack_data::BBox;
+use omnitrack_data::counting_alloc::CountingAlloc;
 use omnitrack_data::mot::{self, GtRow, ResultRow, SeqInfo};
 use omnitrack_eval::{Format, Options, evaluate_dirs};
 
-/// The system allocator, counting the bytes live now and at the peak.
-struct Counting;
-
-static LIVE: AtomicUsize = AtomicUsize::new(0);
-static PEAK: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: every call is passed on to `System` unchanged; only counters are added.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        let p = unsafe { System.alloc(layout) };
-        if !p.is_null() {
-            let live = LIVE.fetch_add(layout.size(), Ordering::Relaxed) + layout.size();
-            PEAK.fetch_max(live, Ordering::Relaxed);
-        }
-        p
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) };
-        LIVE.fetch_sub(layout.size(), Ordering::Relaxed);
-    }
-}
-
 #[global_allocator]
-static ALLOCATOR: Counting = Counting;
+static ALLOCATOR: CountingAlloc = CountingAlloc::new();
 
 /// A sequence of `seq_length` frames with 3 ground-truth and 3 tracker boxes in frames 1–3.
 fn write_sequence(root: &Path, seq_length: u32) {
-    let b = BBox::new(0.0, 0.0, 10.0, 10.0);
-    let gt: Vec<GtRow> = (1..=3)
-        .map(|frame| GtRow {
+    let bbox = BBox::new(0.0, 0.0, 10.0, 10.0);
+    let (mut gt, mut res) = (Vec::new(), Vec::new());
+    for frame in 1..=3 {
+        let (flag, class, visibility, conf) = (1, 1, 1.0, 1.0);
+        gt.push(GtRow {
             frame,
             id: 1,
-            bbox: b,
-            flag: 1,
-            class: 1,
-            visibility: 1.0,
-        })
-        .collect();
-    let res: Vec<ResultRow> = (1..=3)
-        .map(|frame| ResultRow {
+            bbox,
+            flag,
+            class,
+            visibility,
+        });
+        res.push(ResultRow {
             frame,
             id: 7,
-            bbox: b,
-            conf: 1.0,
-        })
-        .collect();
+            bbox,
+            conf,
+        });
+    }
     mot::write_gt(&root.join("gt/s/gt/gt.txt"), &gt).unwrap();
     mot::write_results(&root.join("pred/s.txt"), &res).unwrap();
     let info = SeqInfo {
@@ -74,10 +50,9 @@ fn peak_while_evaluating(root: &Path) -> usize {
         seqs: vec![],
         threads: 1,
     };
-    let before = LIVE.load(Ordering::Relaxed);
-    PEAK.store(before, Ordering::Relaxed);
+    let before = ALLOCATOR.reset_peak();
     let ev = evaluate_dirs(&root.join("gt"), &root.join("pred"), &opts).unwrap();
-    let peak = PEAK.load(Ordering::Relaxed) - before;
+    let peak = ALLOCATOR.peak() - before;
     let s = ev.sequences[0].1.summary();
     assert_eq!((s.clr_tp, s.clr_fn, s.clr_fp, s.idsw), (3, 0, 0, 0));
     peak

@@ -9,42 +9,17 @@
 //! The composed reference runs only where it fits in memory (its autodiff graph keeps every
 //! step's state); `--reference-max-len` sets the longest `L` it is run at (default 1024).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use burn::backend::{Autodiff, Flex};
 use burn::tensor::{Distribution, Tensor};
+use omnitrack_data::counting_alloc::CountingAlloc;
 use omnitrack_model::ops::selective_scan::{
     ScanShape, SelectiveScanError, SelectiveScanInput, reference, selective_scan,
 };
 
-/// The system allocator, counting live and peak heap bytes.
-struct Counting;
-
-static LIVE: AtomicUsize = AtomicUsize::new(0);
-static PEAK: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        // SAFETY: forwarded unchanged to the system allocator.
-        let p = unsafe { System.alloc(layout) };
-        if !p.is_null() {
-            let live = LIVE.fetch_add(layout.size(), Ordering::Relaxed) + layout.size();
-            PEAK.fetch_max(live, Ordering::Relaxed);
-        }
-        p
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: `ptr` came from `alloc` with this layout.
-        unsafe { System.dealloc(ptr, layout) };
-        LIVE.fetch_sub(layout.size(), Ordering::Relaxed);
-    }
-}
-
 #[global_allocator]
-static ALLOCATOR: Counting = Counting;
+static ALLOCATOR: CountingAlloc = CountingAlloc::new();
 
 type A = Autodiff<Flex>;
 
@@ -156,13 +131,12 @@ fn step(
     // Reading a value forces the lazy parts of the forward to finish.
     let _ = loss.clone().into_scalar();
     let fwd = t0.elapsed();
-    let base = LIVE.load(Ordering::Relaxed);
-    PEAK.store(base, Ordering::Relaxed);
+    let base = ALLOCATOR.reset_peak();
     let t1 = Instant::now();
     let grads = loss.backward();
     let _ = input.u.grad(&grads).map(|g| g.sum().into_scalar());
     let bwd = t1.elapsed();
-    let peak = PEAK.load(Ordering::Relaxed).saturating_sub(base);
+    let peak = ALLOCATOR.peak().saturating_sub(base);
     Ok((fwd, bwd, peak))
 }
 
