@@ -5,6 +5,7 @@
 //! Nothing here depends on Burn: the clip pipeline hands out plain `f32` buffers.
 
 pub mod clip;
+pub mod counting_alloc;
 pub mod dataset;
 pub mod error;
 pub mod geometry;
@@ -14,6 +15,7 @@ pub mod preview;
 pub mod rng;
 pub mod sequence;
 pub mod synth;
+pub mod text;
 
 pub use error::{DataError, Result};
 pub use geometry::BBox;

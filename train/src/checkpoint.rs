@@ -223,13 +223,13 @@ pub fn read_state(path: &Path) -> Result<TrainState> {
 
 /// A `state.json`'s state and the hashes of its record files, if it records them.
 fn read_state_and_hashes(path: &Path) -> Result<(TrainState, Option<RecordHashes>)> {
-    let bytes = fs::read(path).map_err(|e| TrainError::io(path, e))?;
+    let text = omnitrack_data::text::read_text(path)?;
     let json = |error| TrainError::Json {
         path: path.to_path_buf(),
         error,
     };
-    let state = serde_json::from_slice(&bytes).map_err(json)?;
-    let saved: SavedHashes = serde_json::from_slice(&bytes).map_err(json)?;
+    let state = serde_json::from_str(&text).map_err(json)?;
+    let saved: SavedHashes = serde_json::from_str(&text).map_err(json)?;
     Ok((state, saved.hashes))
 }
 
@@ -379,6 +379,16 @@ mod tests {
         }
         assert_ne!(weights(&half), initial, "training must change the weights");
         assert_ne!(weights(&half), a);
+    }
+
+    #[test]
+    fn a_state_file_with_a_byte_order_mark_is_read() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(STATE_FILE);
+        let s = state(4);
+        let json = serde_json::to_string(&s).unwrap();
+        fs::write(&path, format!("\u{feff}{json}")).unwrap();
+        assert_eq!(read_state(&path).unwrap(), s);
     }
 
     #[test]

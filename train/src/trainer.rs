@@ -138,11 +138,12 @@ where
         // same reason a new folder goes again when its data are refused.
         let new_folder = !run_dir.exists();
         std::fs::create_dir_all(run_dir).map_err(|e| TrainError::io(run_dir, e))?;
-        let data = RunData::prepare(&config.data, run_dir).inspect_err(|_| {
-            if new_folder {
-                let _ = std::fs::remove_dir_all(run_dir);
-            }
-        })?;
+        let data =
+            RunData::prepare(&config.data, config.skip_bad_frames, run_dir).inspect_err(|_| {
+                if new_folder {
+                    let _ = std::fs::remove_dir_all(run_dir);
+                }
+            })?;
         let loader = ClipLoader::new(
             Arc::new(data.train.clone()),
             &config.clip_config(),
