@@ -6,6 +6,7 @@
 
 pub mod backbone;
 pub mod boxes;
+pub mod device;
 pub mod dssm;
 pub mod error;
 pub mod feedback;

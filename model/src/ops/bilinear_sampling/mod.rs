@@ -16,8 +16,9 @@
 //! scan:
 //! - NdArray and Flex run one fused CPU kernel ([`cpu`]) and its hand-written backward;
 //! - `Autodiff<B>` records the op as one graph node ([`autodiff`]);
-//! - wgpu runs the composed-tensor-op forward ([`reference`]) and the CPU kernel's backward on
-//!   host copies ([`wgpu`], behind the `wgpu` feature).
+//! - Burn's CubeCL backends (wgpu, CUDA) run CubeCL kernels for the forward and both gradients
+//!   ([`cube`], behind the `wgpu` or `cuda` feature): nothing goes to the host;
+//! - [`reference`] is the composed-tensor-op definition the tests check against.
 //!
 //! Composed of gathers, the sampling costs dozens of small tensor ops per call and a scatter
 //! per gather in the backward pass; fused, it is one pass over the samples.
@@ -25,8 +26,8 @@
 pub mod autodiff;
 pub mod cpu;
 pub mod reference;
-#[cfg(feature = "wgpu")]
-pub mod wgpu;
+#[cfg(feature = "cube")]
+pub mod cube;
 
 use burn::tensor::ops::FloatTensor;
 use burn::tensor::{Tensor, TensorPrimitive, backend::Backend};

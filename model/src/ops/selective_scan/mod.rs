@@ -15,14 +15,16 @@
 //! The op is a backend extension, [`SelectiveScanBackend`]:
 //! - NdArray and Flex run one fused CPU kernel ([`cpu`]);
 //! - `Autodiff<B>` records the op as one graph node with a hand-written backward ([`autodiff`]);
-//! - wgpu runs the composed-tensor-op path ([`wgpu`], behind the `wgpu` feature);
-//! - [`reference`] is the composed-tensor-op definition the tests check everything against.
+//! - Burn's CubeCL backends (wgpu, CUDA) run two CubeCL kernels ([`cube`], behind the `wgpu` or
+//!   `cuda` feature);
+//! - [`reference`] is the composed-tensor-op definition the tests check everything against, and
+//!   the baseline of the benchmark (`reference::forward`, `reference::backward_composed`).
 
 pub mod autodiff;
 pub mod cpu;
 pub mod reference;
-#[cfg(feature = "wgpu")]
-pub mod wgpu;
+#[cfg(feature = "cube")]
+pub mod cube;
 
 use burn::tensor::ops::FloatTensor;
 use burn::tensor::{Tensor, TensorPrimitive, backend::Backend};
@@ -251,7 +253,8 @@ impl<B: Backend> SelectiveScanInput<B> {
         }
     }
 
-    fn into_primitives(self) -> ScanInputs<FloatTensor<B>> {
+    /// The backend primitives, for calling [`SelectiveScanBackend`] directly.
+    pub fn into_primitives(self) -> ScanInputs<FloatTensor<B>> {
         ScanInputs {
             u: self.u.into_primitive().tensor(),
             delta: self.delta.into_primitive().tensor(),
