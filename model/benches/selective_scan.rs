@@ -1,13 +1,25 @@
-//! Selective-scan benchmark on `Autodiff<Flex>`: the fused op (forward + backward) against the
-//! composed-tensor-op reference, with GFLOP/s and the peak heap growth of the backward pass.
+//! Selective-scan benchmark: the fused op (forward + backward) against the composed-tensor-op
+//! path, on the same backend in the same run.
 //!
 //! ```text
-//! cargo bench -p model --bench selective_scan                 # small and paper S4
+//! cargo bench -p model --bench selective_scan                 # small and paper S4, on Flex
 //! cargo bench -p model --bench selective_scan -- --shape 1,4,128,16,256 --iters 20
+//! cargo bench -p model --features wgpu --bench selective_scan -- --backend wgpu
+//! cargo bench -p model --features cuda --bench selective_scan -- --backend cuda
 //! ```
 //!
-//! The composed reference runs only where it fits in memory (its autodiff graph keeps every
-//! step's state); `--reference-max-len` sets the longest `L` it is run at (default 1024).
+//! - `--backend flex` (default): `Autodiff<Flex>`, the fused CPU kernel against the composed
+//!   reference under autodiff, with GFLOP/s and the peak heap growth of the backward pass.
+//! - `--backend wgpu|cuda`: the CubeCL kernels (`SelectiveScanBackend` forward and backward)
+//!   against the composed path the wgpu backend ran before them (`reference::forward` and
+//!   `reference::backward_composed`), both on the plain GPU backend, the device synchronised
+//!   before each clock read. The backward's device memory is the growth of the memory pool's
+//!   reserved bytes over the backward call, from a cleaned-up pool (cubecl keeps pages once
+//!   reserved, so this is the peak of the pool during the call), beside the bytes the kernel
+//!   allocates by construction.
+//!
+//! The composed path runs only where it fits in memory (it keeps every step's state);
+//! `--reference-max-len` sets the longest `L` it is run at (default 1024).
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -52,6 +64,7 @@ struct Args {
     shapes: Vec<(String, ScanShape)>,
     iters: usize,
     reference_max_len: usize,
+    backend: String,
 }
 
 fn parse_shape(s: &str) -> Option<ScanShape> {
@@ -76,6 +89,7 @@ fn parse_args() -> Result<Args, String> {
         shapes: vec![],
         iters: 0,
         reference_max_len: 1024,
+        backend: "flex".into(),
     };
     let mut it = std::env::args().skip(1);
     while let Some(a) = it.next() {
@@ -98,6 +112,7 @@ fn parse_args() -> Result<Args, String> {
                     .parse()
                     .map_err(|_| format!("--reference-max-len {v}: not a number"))?;
             }
+            "--backend" => args.backend = value("--backend")?,
             // Cargo passes `--bench`; other harness flags are ignored as well.
             _ => {}
         }
@@ -216,6 +231,18 @@ fn main() {
 
 fn run() -> Result<(), String> {
     let args = parse_args()?;
+    match args.backend.as_str() {
+        "flex" => {}
+        #[cfg(feature = "wgpu")]
+        "wgpu" => return gpu::run::<burn::backend::wgpu::WgpuRuntime, u32>("wgpu", &args),
+        #[cfg(feature = "cuda")]
+        "cuda" => return gpu::run::<burn::backend::cuda::CudaRuntime, u8>("cuda", &args),
+        other => {
+            return Err(format!(
+                "--backend {other}: not built in (flex, or wgpu/cuda with that cargo feature)"
+            ));
+        }
+    }
     println!(
         "selective scan on Autodiff<Flex>, {} rayon threads",
         rayon::current_num_threads()
@@ -251,4 +278,165 @@ fn run() -> Result<(), String> {
         }
     }
     Ok(())
+}
+
+/// The GPU comparison: CubeCL kernels against the composed path, on one `CubeBackend`.
+#[cfg(feature = "cube")]
+mod gpu {
+    use super::{Args, ScanShape, median};
+    use burn::tensor::backend::Backend;
+    use burn::tensor::{Distribution, Tensor};
+    use burn_cubecl::{BoolElement, CubeBackend, CubeRuntime};
+    use omnitrack_model::ops::selective_scan::{
+        ScanInputs, SelectiveScanBackend, SelectiveScanInput, reference,
+    };
+    use std::time::{Duration, Instant};
+
+    fn input<B: Backend>(s: ScanShape, dev: &B::Device) -> SelectiveScanInput<B> {
+        let kd = s.total_channels();
+        let u = |lo, hi| Distribution::Uniform(lo, hi);
+        let mat = [s.batch, s.directions, s.state, s.length];
+        let a_log: Vec<f32> = (0..kd)
+            .flat_map(|_| (1..=s.state).map(|n| (n as f32).ln()))
+            .collect();
+        SelectiveScanInput {
+            u: Tensor::random([s.batch, kd, s.length], u(-1.0, 1.0), dev),
+            delta: Tensor::random([s.batch, kd, s.length], u(-4.0, 1.0), dev),
+            a_log: Tensor::<B, 1>::from_floats(a_log.as_slice(), dev).reshape([kd, s.state]),
+            b: Tensor::random(mat, u(-1.0, 1.0), dev),
+            c: Tensor::random(mat, u(-1.0, 1.0), dev),
+            d: Tensor::ones([kd], dev),
+            delta_bias: Tensor::random([kd], u(-4.0, -2.0), dev),
+        }
+    }
+
+    fn sync<B: Backend>(dev: &B::Device) {
+        B::sync(dev).expect("the device runs the benchmark");
+    }
+
+    /// One forward + backward: (forward, backward) wall times, the device synchronised.
+    fn step<B: SelectiveScanBackend>(
+        i: &SelectiveScanInput<B>,
+        gy: &Tensor<B, 3>,
+        kernel: bool,
+        dev: &B::Device,
+    ) -> (Duration, Duration) {
+        sync::<B>(dev);
+        let t0 = Instant::now();
+        let y = if kernel {
+            B::selective_scan(i.clone().into_primitives()).y
+        } else {
+            reference::forward(i.clone()).y.into_primitive().tensor()
+        };
+        drop(y);
+        sync::<B>(dev);
+        let fwd = t0.elapsed();
+        let t1 = Instant::now();
+        let g: ScanInputs<_> = if kernel {
+            B::selective_scan_backward(i.clone().into_primitives(), gy.clone().into_primitive().tensor())
+        } else {
+            reference::backward_composed::<B>(
+                i.clone().into_primitives(),
+                gy.clone().into_primitive().tensor(),
+            )
+        };
+        drop(g);
+        sync::<B>(dev);
+        (fwd, t1.elapsed())
+    }
+
+    fn measure<B: SelectiveScanBackend>(
+        i: &SelectiveScanInput<B>,
+        gy: &Tensor<B, 3>,
+        kernel: bool,
+        iters: usize,
+        dev: &B::Device,
+    ) -> (Duration, Duration) {
+        step(i, gy, kernel, dev); // warm-up (compiles the kernels)
+        let runs: Vec<_> = (0..iters).map(|_| step(i, gy, kernel, dev)).collect();
+        (
+            median(runs.iter().map(|r| r.0).collect()),
+            median(runs.iter().map(|r| r.1).collect()),
+        )
+    }
+
+    fn report(name: &str, (f, b): (Duration, Duration)) -> f64 {
+        let ms = |d: Duration| d.as_secs_f64() * 1e3;
+        println!(
+            "  {name:<9} forward {:>10.3} ms  backward {:>10.3} ms  total {:>10.3} ms",
+            ms(f),
+            ms(b),
+            ms(f + b)
+        );
+        (f + b).as_secs_f64()
+    }
+
+    /// Reserved bytes of the device's memory pool grown by one backward call, from a
+    /// cleaned-up pool.
+    fn backward_memory<R: CubeRuntime, BT: BoolElement>(
+        i: &SelectiveScanInput<CubeBackend<R, f32, i32, BT>>,
+        gy: &Tensor<CubeBackend<R, f32, i32, BT>, 3>,
+        kernel: bool,
+        dev: &R::Device,
+    ) -> u64 {
+        type G<R, BT> = CubeBackend<R, f32, i32, BT>;
+        let client = R::client(dev);
+        sync::<G<R, BT>>(dev);
+        G::<R, BT>::memory_cleanup(dev);
+        let before = client.memory_usage().map(|m| m.bytes_reserved).unwrap_or(0);
+        let (inputs, g) = (i.clone().into_primitives(), gy.clone().into_primitive().tensor());
+        let grads = if kernel {
+            G::<R, BT>::selective_scan_backward(inputs, g)
+        } else {
+            reference::backward_composed::<G<R, BT>>(inputs, g)
+        };
+        sync::<G<R, BT>>(dev);
+        let after = client.memory_usage().map(|m| m.bytes_reserved).unwrap_or(0);
+        drop(grads);
+        after.saturating_sub(before)
+    }
+
+    pub fn run<R: CubeRuntime, BT: BoolElement>(name: &str, args: &Args) -> Result<(), String> {
+        type G<R, BT> = CubeBackend<R, f32, i32, BT>;
+        let dev = R::Device::default();
+        omnitrack_model::device::probe::<G<R, BT>>(if name == "cuda" { "cuda" } else { "wgpu" }, &dev)
+            .map_err(|e| e.to_string())?;
+        println!("selective scan on {name} ({:?}): CubeCL kernels against the composed path", dev);
+        for (label, s) in &args.shapes {
+            let iters = if args.iters > 0 { args.iters } else if s.length > 2048 { 3 } else { 10 };
+            println!(
+                "{label}: B={} K={} D={} N={} L={} ({iters} iterations, median)",
+                s.batch, s.directions, s.channels, s.state, s.length
+            );
+            let i = input::<G<R, BT>>(*s, &dev);
+            let gy = Tensor::<G<R, BT>, 3>::random(
+                [s.batch, s.total_channels(), s.length],
+                Distribution::Uniform(-1.0, 1.0),
+                &dev,
+            );
+            let kernel = report("cubecl", measure(&i, &gy, true, iters, &dev));
+            let mib = |b: u64| b as f64 / (1u64 << 20) as f64;
+            let (chunk, rows) = ((s.length as f64).sqrt().ceil() as usize, s.batch * s.total_channels());
+            let padded = s.batch * s.directions * s.channels.div_ceil(32) * 32;
+            let scratch = 4 * s.state * padded * (chunk + s.length.div_ceil(chunk));
+            let grads = 4 * (3 * rows * s.length + 2 * s.batch * s.directions * s.state * s.length);
+            println!(
+                "  cubecl backward device memory: pool growth {:.1} MiB (by construction: scratch {:.1} MiB + gradients {:.1} MiB)",
+                mib(backward_memory(&i, &gy, true, &dev)),
+                mib(scratch as u64),
+                mib(grads as u64),
+            );
+            if s.length <= args.reference_max_len {
+                let composed = report("composed", measure(&i, &gy, false, iters.min(3), &dev));
+                println!(
+                    "  composed backward device memory: pool growth {:.1} MiB",
+                    mib(backward_memory(&i, &gy, false, &dev))
+                );
+                println!("  CubeCL speed-up over the composed path: {:.1}x", composed / kernel);
+            } else {
+                println!("  composed path skipped (L > {})", args.reference_max_len);
+            }
+        }
+        Ok(())
+    }
 }
