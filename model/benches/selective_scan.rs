@@ -236,7 +236,7 @@ fn run() -> Result<(), String> {
         #[cfg(feature = "wgpu")]
         "wgpu" => return gpu::run::<burn::backend::wgpu::WgpuRuntime, u32>("wgpu", &args),
         #[cfg(feature = "cuda")]
-        "cuda" => return gpu::run::<burn::backend::cuda::CudaRuntime, u8>("cuda", &args),
+        "cuda" => return gpu::run::<cubecl::cuda::CudaRuntime, u8>("cuda", &args),
         other => {
             return Err(format!(
                 "--backend {other}: not built in (flex, or wgpu/cuda with that cargo feature)"
@@ -419,7 +419,10 @@ mod gpu {
             let (chunk, rows) = ((s.length as f64).sqrt().ceil() as usize, s.batch * s.total_channels());
             let padded = s.batch * s.directions * s.channels.div_ceil(32) * 32;
             let scratch = 4 * s.state * padded * (chunk + s.length.div_ceil(chunk));
-            let grads = 4 * (3 * rows * s.length + 2 * s.batch * s.directions * s.state * s.length);
+            let grads = 4
+                * (2 * rows * s.length
+                    + 2 * s.batch * s.directions * s.state * s.length
+                    + rows * (s.state + 2));
             println!(
                 "  cubecl backward device memory: pool growth {:.1} MiB (by construction: scratch {:.1} MiB + gradients {:.1} MiB)",
                 mib(backward_memory(&i, &gy, true, &dev)),

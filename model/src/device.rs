@@ -22,21 +22,38 @@ pub struct DeviceUnavailable {
 /// Runs one tiny tensor operation on `device` and reads it back; a panic of the runtime
 /// (no adapter, no driver) becomes a [`DeviceUnavailable`]. The panic message is not printed.
 pub fn probe<B: Backend>(backend: &'static str, device: &B::Device) -> Result<(), DeviceUnavailable> {
+    use std::sync::{Arc, Mutex};
+    // The runtimes panic on their own device thread first (wgpu: "No possible adapter…"), and
+    // the caller then on a closed channel: keep the first message, print none.
+    let first: Arc<Mutex<Option<String>>> = Arc::default();
+    let seen = first.clone();
     let hook = std::panic::take_hook();
-    std::panic::set_hook(Box::new(|_| {}));
+    std::panic::set_hook(Box::new(move |info| {
+        let payload = info.payload();
+        let text = payload
+            .downcast_ref::<String>()
+            .cloned()
+            .or_else(|| payload.downcast_ref::<&str>().map(|s| s.to_string()))
+            .unwrap_or_else(|| "the runtime panicked".to_string());
+        if let Ok(mut slot) = seen.lock() {
+            slot.get_or_insert(text);
+        }
+    }));
     let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         Tensor::<B, 1>::ones([2], device).sum().into_scalar()
     }));
     std::panic::set_hook(hook);
     match result {
         Ok(_) => Ok(()),
-        Err(payload) => {
-            let text = payload
-                .downcast_ref::<String>()
-                .cloned()
-                .or_else(|| payload.downcast_ref::<&str>().map(|s| s.to_string()))
+        Err(_) => {
+            let text = first
+                .lock()
+                .ok()
+                .and_then(|s| s.clone())
                 .unwrap_or_else(|| "the runtime panicked".to_string());
-            let detail = text.lines().next().unwrap_or("").trim().to_string();
+            // The first line, without wgpu's long `NotFound { … }` tail.
+            let line = text.lines().next().unwrap_or("").trim();
+            let detail = line.split(": NotFound").next().unwrap_or(line).to_string();
             Err(DeviceUnavailable { backend, detail })
         }
     }
