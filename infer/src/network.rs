@@ -26,12 +26,18 @@ use crate::pipeline::FrameModel;
 use crate::tracklet::TrackState;
 use crate::tracklet_manager::LiveTracklet;
 
-/// The CPU backend of the binaries (DESIGN §2), or wgpu with the `wgpu` feature.
-#[cfg(not(feature = "wgpu"))]
+/// The CPU backend of the binaries (DESIGN §2), or wgpu with the `wgpu` feature, or CUDA with
+/// the `cuda` feature (which wins when both are on).
+#[cfg(not(any(feature = "wgpu", feature = "cuda")))]
 pub type InferBackend = burn::backend::Flex;
-/// The CPU backend of the binaries (DESIGN §2), or wgpu with the `wgpu` feature.
-#[cfg(feature = "wgpu")]
+/// The CPU backend of the binaries (DESIGN §2), or wgpu with the `wgpu` feature, or CUDA with
+/// the `cuda` feature (which wins when both are on).
+#[cfg(all(feature = "wgpu", not(feature = "cuda")))]
 pub type InferBackend = burn::backend::Wgpu;
+/// The CPU backend of the binaries (DESIGN §2), or wgpu with the `wgpu` feature, or CUDA with
+/// the `cuda` feature (which wins when both are on).
+#[cfg(feature = "cuda")]
+pub type InferBackend = burn::backend::Cuda;
 
 /// The part of a run's configuration inference needs (written by `train` in `state.json`).
 #[derive(Debug, Clone, Deserialize)]
@@ -225,6 +231,9 @@ fn network_error(e: impl std::fmt::Display) -> InferError {
 /// them) on the binaries' backend.
 pub fn load(checkpoint: &Path) -> Result<Box<dyn FrameModel>> {
     let device = Default::default();
+    if let Some(gpu) = omnitrack_model::device::GPU_BACKEND {
+        omnitrack_model::device::probe::<InferBackend>(gpu, &device).map_err(network_error)?;
+    }
     Ok(Box::new(load_tracker::<InferBackend>(checkpoint, &device)?))
 }
 

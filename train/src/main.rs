@@ -16,10 +16,12 @@ use omnitrack_train::log::ValidationMetrics;
 use omnitrack_train::step::ClipStats;
 use omnitrack_train::trainer::{Progress, Trainer};
 
-#[cfg(not(feature = "wgpu"))]
+#[cfg(not(any(feature = "wgpu", feature = "cuda")))]
 type Backend = burn::backend::Autodiff<burn::backend::Flex>;
-#[cfg(feature = "wgpu")]
+#[cfg(all(feature = "wgpu", not(feature = "cuda")))]
 type Backend = burn::backend::Autodiff<burn::backend::Wgpu>;
+#[cfg(feature = "cuda")]
+type Backend = burn::backend::Autodiff<burn::backend::Cuda>;
 
 /// Train the OmniTrack++ panoramic tracker.
 ///
@@ -141,6 +143,9 @@ fn run(cli: Cli) -> Result<()> {
         config.init = Some(found.path);
     }
     let device = Default::default();
+    if let Some(gpu) = omnitrack_model::device::GPU_BACKEND {
+        omnitrack_model::device::probe::<Backend>(gpu, &device)?;
+    }
     let trainer = Trainer::<Backend>::new(config, &run_dir, cli.resume, device);
     // A resumed run reads the data set its state records, which the command line does not name.
     let trainer = if cli.resume {
