@@ -30,13 +30,17 @@ use crate::tracklet::TrackState;
 use crate::tracklet_manager::LiveTracklet;
 
 /// The CPU backend of the binaries (docs/architecture.md, "Crates"), or wgpu with the `wgpu`
-/// feature.
-#[cfg(not(feature = "wgpu"))]
+/// feature, or CUDA with the `cuda` feature (which wins when both are on).
+#[cfg(not(any(feature = "wgpu", feature = "cuda")))]
 pub type InferBackend = burn::backend::Flex;
 /// The CPU backend of the binaries (docs/architecture.md, "Crates"), or wgpu with the `wgpu`
-/// feature.
-#[cfg(feature = "wgpu")]
+/// feature, or CUDA with the `cuda` feature (which wins when both are on).
+#[cfg(all(feature = "wgpu", not(feature = "cuda")))]
 pub type InferBackend = burn::backend::Wgpu;
+/// The CPU backend of the binaries (docs/architecture.md, "Crates"), or wgpu with the `wgpu`
+/// feature, or CUDA with the `cuda` feature (which wins when both are on).
+#[cfg(feature = "cuda")]
+pub type InferBackend = burn::backend::Cuda;
 
 /// The part of a run's configuration inference needs (written by `train` in `state.json`).
 #[derive(Debug, Clone, Deserialize)]
@@ -233,12 +237,19 @@ fn network_error(e: impl std::fmt::Display) -> InferError {
 /// the binaries' backend.
 pub fn load(checkpoint: &ResolvedCheckpoint) -> Result<Box<dyn FrameModel>> {
     let device = Default::default();
+    if let Some(gpu) = omnitrack_model::device::GPU_BACKEND {
+        omnitrack_model::device::probe::<InferBackend>(gpu, &device).map_err(network_error)?;
+    }
     let files = match checkpoint.folder() {
         Some(folder) => CheckpointFiles::read(folder)?,
         None => CheckpointFiles::shipped(),
     };
     Ok(Box::new(files.tracker::<InferBackend>(&device)?))
-}
+ {
+        omnitrack_model::device::probe::<InferBackend>(gpu, &device).map_err(network_error)?;
+    }
+    Ok(Box::new(load_tracker::<InferBackend>(checkpoint, &device)?))
+END}
 
 /// Loads a checkpoint folder's network on any backend.
 pub fn load_tracker<B: TrackerBackend>(
