@@ -22,6 +22,9 @@ pub enum ModelError {
     /// An input of the wrong shape.
     #[error("invalid network input: {0}")]
     InvalidInput(String),
+    /// A DynamicSSM stage name that does not exist.
+    #[error("unknown DynamicSSM stage `{0}`: expected s3, s4 or s5")]
+    UnknownStage(String),
     /// A preset name that does not exist.
     #[error("unknown preset `{0}`: expected tiny, small or paper")]
     UnknownPreset(String),

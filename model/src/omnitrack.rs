@@ -1,5 +1,5 @@
-//! The OmniTrack++ network (paper Fig. 3, Sec. 3): backbone → DynamicSSM on S4 → projected
-//! S3/S4/S5 → deformable encoder → learnable instances (query selection) + FlexiTrack instances
+//! The OmniTrack++ network (paper Fig. 3, Sec. 3): backbone → DynamicSSM (on S4 by default) →
+//! projected S3/S4/S5 → deformable encoder → learnable instances (query selection) + FlexiTrack instances
 //! (+ denoising instances in training) → deformable decoder; the ExpertTrack Memory turns the
 //! decoder's track embeddings into the next frame's FlexiTrack contents.
 
@@ -8,7 +8,9 @@ use burn::nn::{GroupNorm, GroupNormConfig};
 use burn::prelude::*;
 
 use crate::backbone::{ResNet, ResNetConfig};
-use crate::dssm::{DynamicSsm, DynamicSsmConfig};
+use crate::dssm::{
+    DssmLevels, DynamicSsm, DynamicSsmConfig, DynamicSsmPlacementConfig, apply_placed,
+};
 use crate::error::ModelError;
 use crate::instances::{
     DenoisingConfig, DenoisingInstances, DenoisingQueries, FlexiTrackInstances,
@@ -30,11 +32,15 @@ pub struct OmniTrackConfig {
     pub input_size: [usize; 2],
     /// The ResNet backbone.
     pub backbone: ResNetConfig,
-    /// The DynamicSSM block on S4 (its `channels` must be the backbone's S4 channels).
+    /// The DynamicSSM block (its `channels` must be the backbone's S4 channels; a block on S3 or
+    /// S5 takes that level's width).
     pub dssm: DynamicSsmConfig,
-    /// Ablation switch: without DynamicSSM, S4 goes to the encoder as it is.
+    /// Ablation switch: without DynamicSSM, the features go to the encoder as they are.
     #[config(default = true)]
     pub use_dssm: bool,
+    /// Which of S3, S4, S5 carry a DynamicSSM block (Table 7); `None`, as in configurations
+    /// written before the placement could be chosen, is S4 only ([`Self::dssm_levels`]).
+    pub dssm_at: Option<DssmLevels>,
     /// Embedding dimension of the transformer.
     pub d_model: usize,
     /// Groups of the GroupNorm after each input projection (batch-1 safe).
@@ -71,7 +77,32 @@ pub struct OmniTrackConfig {
     pub use_memory: bool,
 }
 
+/// Checks that an input `[height, width]` suits the backbone: positive multiples of 32, the
+/// stride of S5, so that every level's grid divides the image evenly.
+pub fn check_input_size(size: [usize; 2]) -> Result<(), ModelError> {
+    input_size_problem(size).map_or(Ok(()), |p| Err(ModelError::InvalidConfig(p)))
+}
+
+fn input_size_problem([h, w]: [usize; 2]) -> Option<String> {
+    let fits = |s: usize| s > 0 && s.is_multiple_of(32);
+    (!fits(h) || !fits(w)).then(|| {
+        format!("input size {h}x{w} must be positive multiples of 32 (the backbone's stride at S5)")
+    })
+}
+
 impl OmniTrackConfig {
+    /// Where the DynamicSSM blocks sit.
+    pub fn dssm_levels(&self) -> DssmLevels {
+        self.dssm_at.unwrap_or_default()
+    }
+
+    /// The configuration with the DynamicSSM blocks at `levels`; S4 only is saved as `None`, so
+    /// that it reads and compares as the configurations written before the field existed.
+    pub fn with_dssm_levels(mut self, levels: DssmLevels) -> Self {
+        self.dssm_at = (levels != DssmLevels::S4).then_some(levels);
+        self
+    }
+
     /// Checks the parts fit together, then builds the network.
     pub fn init<B: Backend>(&self, device: &B::Device) -> Result<OmniTrack<B>, ModelError> {
         self.validate()?;
@@ -80,9 +111,17 @@ impl OmniTrackConfig {
             .iter()
             .map(|&c| InputProjection::new(c, self.d_model, self.projection_groups, device))
             .collect();
+        let [dssm_s3, dssm, dssm_s5] = match self.use_dssm {
+            true => DynamicSsmPlacementConfig::new(channels, self.dssm.clone())
+                .with_levels(self.dssm_levels())
+                .init(device),
+            false => [None, None, None],
+        };
         Ok(OmniTrack {
             backbone: self.backbone.init(device)?,
-            dssm: self.use_dssm.then(|| self.dssm.init(device)),
+            dssm,
+            dssm_s3,
+            dssm_s5,
             input_proj,
             encoder: self.encoder.init(device)?,
             learnable: match self.query_selection {
@@ -112,12 +151,7 @@ impl OmniTrackConfig {
         let s4 = self.backbone.out_channels()[1];
         let d = self.d_model;
         let mut problems = Vec::new();
-        if self.input_size.iter().any(|&s| s == 0 || s % 32 != 0) {
-            problems.push(format!(
-                "input size {:?} must be positive multiples of 32",
-                self.input_size
-            ));
-        }
+        problems.extend(input_size_problem(self.input_size));
         if self.use_dssm && self.dssm.channels != s4 {
             problems.push(format!(
                 "DynamicSSM channels {} ≠ backbone S4 channels {s4}",
@@ -193,8 +227,13 @@ pub enum LearnableSource<B: Backend> {
 pub struct OmniTrack<B: Backend> {
     /// Backbone giving S3/S4/S5.
     pub backbone: ResNet<B>,
-    /// DynamicSSM block on S4.
+    /// DynamicSSM block on S4 (named `dssm`, as in the checkpoints written before the block
+    /// could sit elsewhere).
     pub dssm: Option<DynamicSsm<B>>,
+    /// DynamicSSM block on S3.
+    pub dssm_s3: Option<DynamicSsm<B>>,
+    /// DynamicSSM block on S5.
+    pub dssm_s5: Option<DynamicSsm<B>>,
     /// Input projections of S3, S4 (after DynamicSSM), S5.
     pub input_proj: Vec<InputProjection<B>>,
     /// Deformable encoder.
@@ -333,14 +372,11 @@ impl<B: TrackerBackend> OmniTrack<B> {
         })
     }
 
-    /// Backbone, DynamicSSM on S4 and the input projections.
+    /// Backbone, DynamicSSM blocks and the input projections.
     fn levels(&self, image: Tensor<B, 4>) -> Vec<Tensor<B, 4>> {
-        let features = self.backbone.forward(image);
-        let s4 = match &self.dssm {
-            Some(block) => block.forward(features.s4),
-            None => features.s4,
-        };
-        [features.s3, s4, features.s5]
+        let f = self.backbone.forward(image);
+        let blocks = [&self.dssm_s3, &self.dssm, &self.dssm_s5];
+        apply_placed(blocks, [f.s3, f.s4, f.s5])
             .into_iter()
             .zip(&self.input_proj)
             .map(|(f, proj)| proj.forward(f))
@@ -486,6 +522,59 @@ mod tests {
             let [h, w] = config.input_size;
             assert!(h % 32 == 0 && w % 32 == 0);
             assert_eq!(config.dssm.channels, config.backbone.out_channels()[1]);
+        }
+    }
+
+    #[test]
+    fn a_configuration_written_without_the_placement_puts_the_block_on_s4() {
+        let json = Preset::Tiny.config().to_string();
+        let old = json.replace(r#""dssm_at":null,"#, "");
+        assert_ne!(old, json, "the field must be in the written configuration");
+        let config = OmniTrackConfig::load_binary(old.as_bytes()).unwrap();
+        assert_eq!(config.dssm_levels(), DssmLevels::S4);
+        let model = config.init::<NdArray>(&Default::default()).unwrap();
+        assert!(model.dssm.is_some() && model.dssm_s3.is_none() && model.dssm_s5.is_none());
+        // Chosen explicitly, S4 only is written as before, so the two compare equal.
+        let explicit = Preset::Tiny.config().with_dssm_levels(DssmLevels::S4);
+        assert_eq!(explicit.to_string(), json);
+    }
+
+    #[test]
+    fn blocks_on_s3_and_s5_take_their_level_width_and_run() {
+        let levels = "s3,s5".parse().unwrap();
+        let mut config = Preset::Tiny.config().with_dssm_levels(levels);
+        config.dssm.dconv = false;
+        let model = config.init::<NdArray>(&Default::default()).unwrap();
+        assert!(model.dssm.is_none());
+        let [c3, _, c5] = config.backbone.out_channels();
+        let width = |b: &Option<DynamicSsm<NdArray>>| {
+            b.as_ref()
+                .and_then(|b| b.fusion.as_ref())
+                .map(|f| f.residual.conv.weight.dims()[0])
+        };
+        assert_eq!(
+            (width(&model.dssm_s3), width(&model.dssm_s5)),
+            (Some(c3), Some(c5))
+        );
+        assert!(
+            model
+                .dssm_s3
+                .as_ref()
+                .is_some_and(|b| b.refinement.is_none())
+        );
+        let out = model.forward(frame(&model, &inputs(1), false)).unwrap();
+        assert_eq!(out.hidden.dims()[2], config.d_model);
+    }
+
+    #[test]
+    fn an_input_size_off_the_backbone_stride_is_refused() {
+        assert!(check_input_size([32, 128]).is_ok());
+        for size in [[0, 128], [48, 128], [32, 100]] {
+            let err = check_input_size(size).unwrap_err();
+            assert!(err.to_string().contains("multiples of 32"), "{err}");
+            let mut config = Preset::Tiny.config();
+            config.input_size = size;
+            assert!(config.validate().is_err());
         }
     }
 

@@ -8,7 +8,9 @@
 //! field of the network, with lists of the same lengths and tensors of the same shapes. What
 //! the record holds beyond that is ignored, as Burn's loading ignores it: fields the network no
 //! longer has, and a module where the network's optional one is absent (such as a bias that a
-//! later version dropped). A module the network has but the record leaves out is a mismatch:
+//! later version dropped). So is an absent optional module the record has no field for at all
+//! (one added since the record was written): Burn reads the missing field as `None`, as the
+//! network has it. A module the network has but the record leaves out is a mismatch:
 //! Burn would drop it from the network without a word. Values, parameter ids and the metadata
 //! are not compared.
 
@@ -110,13 +112,11 @@ impl fmt::Display for Layout {
 /// `path` (fields joined by dots, list entries by their index).
 fn compare(expected: &Layout, found: &Layout, path: &str) -> Result<(), String> {
     match (expected, found) {
-        (Layout::Map(e), Layout::Map(f)) => {
-            if let Some(key) = e.keys().find(|k| !f.contains_key(*k)) {
-                return Err(format!("{path}.{key} is missing"));
-            }
-            e.iter()
-                .try_for_each(|(k, v)| compare(v, &f[k], &format!("{path}.{k}")))
-        }
+        (Layout::Map(e), Layout::Map(f)) => e.iter().try_for_each(|(k, v)| match f.get(k) {
+            Some(found) => compare(v, found, &format!("{path}.{k}")),
+            None if *v == Layout::Nil => Ok(()),
+            None => Err(format!("{path}.{k} is missing")),
+        }),
         (Layout::List(e), Layout::List(f)) if path.ends_with(".shape") => {
             if e == f {
                 Ok(())
@@ -303,6 +303,31 @@ mod tests {
             panic!("a record of another network was decoded");
         };
         assert!(matches!(err, RecordLayoutError::Mismatch(_)), "{err}");
+    }
+
+    #[derive(Module, Debug)]
+    struct Grown<B: Backend> {
+        layers: Vec<Linear<B>>,
+        extra: Option<Linear<B>>,
+    }
+
+    #[test]
+    fn a_record_without_a_field_for_an_absent_optional_module_fits_and_loads() {
+        let device = Default::default();
+        let old = net(&[3, 4]);
+        let grown = |extra: bool| Grown::<B> {
+            layers: net(&[3, 4]).layers,
+            extra: extra.then(|| LinearConfig::new(4, 4).init(&device)),
+        };
+        let Ok(record) = decode_fitting_record(&grown(false), bytes(&old), &device) else {
+            panic!("a record written before the optional module existed was refused");
+        };
+        assert!(grown(false).load_record(record).extra.is_none());
+        let err = check_record_fits(&grown(true), &bytes(&old)).unwrap_err();
+        assert_eq!(
+            err,
+            RecordLayoutError::Mismatch("item.extra is missing".into())
+        );
     }
 
     #[test]

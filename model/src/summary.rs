@@ -25,7 +25,10 @@ impl ParameterSummary {
             ("backbone (ResNet)", model.backbone.num_params()),
             (
                 "DynamicSSM",
-                model.dssm.as_ref().map_or(0, |m| m.num_params()),
+                [&model.dssm_s3, &model.dssm, &model.dssm_s5]
+                    .iter()
+                    .map(|m| m.as_ref().map_or(0, |m| m.num_params()))
+                    .sum(),
             ),
             ("input projections", model.input_proj.num_params()),
             ("encoder", model.encoder.num_params()),

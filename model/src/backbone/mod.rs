@@ -7,4 +7,4 @@ pub mod resnet;
 pub mod torchvision;
 
 pub use resnet::{BatchNormMode, ResNet, ResNetConfig, ResNetDepth, ResNetError, ResNetFeatures};
-pub use torchvision::WeightsError;
+pub use torchvision::{TorchvisionLoad, WeightsError};

@@ -60,6 +60,10 @@ pub enum BatchNormMode {
     /// Always the stored running statistics, never updated; γ and β stay trainable. For batch-1
     /// training on pretrained weights, where batch statistics of one image are too noisy.
     FrozenStats,
+    /// The running statistics and γ, β all fixed, as DETR-family trainers freeze the BatchNorm
+    /// of an ImageNet backbone: batch-1 statistics are too noisy to learn from, and the
+    /// pretrained affine map is kept with them. No gradient reaches γ or β.
+    Frozen,
     /// Already folded into the convolutions by [`ResNet::fold_batchnorm`]: the norms are
     /// skipped. For inference only.
     Folded,
@@ -398,8 +402,8 @@ fn fold<B: Backend>(conv: &mut Conv2d<B>, bn: &mut BatchNorm<B>) {
     bn.running_var = RunningState::new(Tensor::full([c], 1.0 - bn.epsilon, &device));
 }
 
-/// BatchNorm in the given mode under autodiff (training); `FrozenStats` applies the running
-/// statistics as a per-channel affine map so no statistics are computed or updated.
+/// BatchNorm in the given mode under autodiff (training); `FrozenStats` and `Frozen` apply the
+/// running statistics as a per-channel affine map so no statistics are computed or updated.
 fn norm<B: Backend>(bn: &BatchNorm<B>, x: Tensor<B, 4>, mode: BatchNormMode) -> Tensor<B, 4> {
     match mode {
         BatchNormMode::Batch => batch_norm_train(bn, x),
@@ -407,6 +411,10 @@ fn norm<B: Backend>(bn: &BatchNorm<B>, x: Tensor<B, 4>, mode: BatchNormMode) -> 
         BatchNormMode::FrozenStats => {
             let (scale, shift) = running_affine(bn, &x.device());
             channel_affine(x, scale, shift)
+        }
+        BatchNormMode::Frozen => {
+            let (scale, shift) = running_affine(bn, &x.device());
+            channel_affine(x, scale.detach(), shift.detach())
         }
     }
 }
@@ -525,6 +533,22 @@ mod tests {
             .value()
             .into_data()
             .assert_eq(&TensorData::from([1.0f32, -2.0]), false);
+    }
+
+    #[test]
+    fn frozen_norms_pass_gradients_to_the_convolutions_only() {
+        let device = Default::default();
+        let net = ResNetConfig::new(ResNetDepth::R18)
+            .with_base_width(4)
+            .with_norm_mode(BatchNormMode::Frozen)
+            .init::<TestAutodiff>(&device)
+            .unwrap();
+        let x = Tensor::random([1, 3, 64, 64], Distribution::Normal(0.0, 1.0), &device);
+        let grads = net.forward(x).s5.powi_scalar(2).mean().backward();
+        assert!(net.conv1.weight.grad(&grads).is_some());
+        assert!(net.layer4[1].conv2.weight.grad(&grads).is_some());
+        assert!(net.bn1.gamma.grad(&grads).is_none());
+        assert!(net.layer4[1].bn2.beta.grad(&grads).is_none());
     }
 
     #[test]

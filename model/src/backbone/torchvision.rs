@@ -99,13 +99,27 @@ pub enum WeightsError {
     },
 }
 
+/// What a successful [`ResNet::load_torchvision`] did. Nothing was missing or unexpected: either
+/// is an error.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TorchvisionLoad {
+    /// Tensors of the file written into the network.
+    pub loaded: usize,
+    /// Entries of the file that are not part of the backbone (the classifier `fc.*` and the
+    /// BatchNorm `num_batches_tracked` counters).
+    pub skipped: usize,
+}
+
 impl<B: Backend> ResNet<B> {
     /// Loads a torchvision ResNet state dict (`.pth`/`.pt`, or `.safetensors` with the same keys)
     /// into this network and returns it. Every backbone tensor must be present with the right
     /// shape; the classifier `fc.*` and `num_batches_tracked` counters are skipped.
     ///
     /// The network is taken by value: after a failed load it would be partly overwritten.
-    pub fn load_torchvision(mut self, path: impl AsRef<Path>) -> Result<Self, WeightsError> {
+    pub fn load_torchvision(
+        mut self,
+        path: impl AsRef<Path>,
+    ) -> Result<(Self, TorchvisionLoad), WeightsError> {
         let path = path.as_ref();
         if !path.is_file() {
             return Err(WeightsError::NotFound {
@@ -148,8 +162,8 @@ impl<B: Backend> ResNet<B> {
             }
         }
         .map_err(read_error)?;
-        check(&result, path)?;
-        Ok(self)
+        let report = check(&result, path)?;
+        Ok((self, report))
     }
 }
 
@@ -160,8 +174,8 @@ fn load<B: Backend, S: ModuleStore>(
     model.load_from(&mut store).map_err(|e| e.to_string())
 }
 
-/// Turns burn-store's report into the first error, in torchvision names.
-fn check(result: &ApplyResult, path: &Path) -> Result<(), WeightsError> {
+/// Turns burn-store's report into the first error, in torchvision names, or the counts.
+fn check(result: &ApplyResult, path: &Path) -> Result<TorchvisionLoad, WeightsError> {
     let path = path.to_path_buf();
     if let Some(error) = result.errors.first() {
         return Err(match error {
@@ -194,10 +208,12 @@ fn check(result: &ApplyResult, path: &Path) -> Result<(), WeightsError> {
     // burn-store lists BatchNorm `weight`/`bias` as unused even when it applied them under their
     // Burn names, so a key only counts as unexpected if its Burn name was not applied either.
     let applied: HashSet<&str> = result.applied.iter().map(String::as_str).collect();
-    let unexpected: Vec<&String> = result
+    let (skipped, kept): (Vec<&String>, Vec<&String>) = result
         .unused
         .iter()
-        .filter(|key| !key.starts_with("fc.") && !key.ends_with(".num_batches_tracked"))
+        .partition(|key| key.starts_with("fc.") || key.ends_with(".num_batches_tracked"));
+    let unexpected: Vec<&String> = kept
+        .into_iter()
         .filter(|key| !norm_burn_name(key).is_some_and(|name| applied.contains(name.as_str())))
         .collect();
     if let Some(key) = unexpected.first() {
@@ -207,7 +223,10 @@ fn check(result: &ApplyResult, path: &Path) -> Result<(), WeightsError> {
             count: unexpected.len(),
         });
     }
-    Ok(())
+    Ok(TorchvisionLoad {
+        loaded: result.applied.len(),
+        skipped: skipped.len(),
+    })
 }
 
 /// The torchvision name of a module path (the inverse of the mapping in the module docs).
@@ -278,7 +297,7 @@ mod tests {
 
     #[test]
     fn loaded_weights_equal_the_file() {
-        let net = r50(2).load_torchvision(FIXTURE).unwrap();
+        let net = r50(2).load_torchvision(FIXTURE).unwrap().0;
         assert_same(net.conv1.weight.val().into_data(), "conv1.weight");
         assert_same(net.bn1.gamma.val().into_data(), "bn1.weight");
         assert_same(net.bn1.beta.val().into_data(), "bn1.bias");
@@ -316,7 +335,15 @@ mod tests {
 
     #[test]
     fn every_backbone_tensor_of_the_file_is_loaded() {
-        let net = r50(2).load_torchvision(FIXTURE).unwrap();
+        let (net, report) = r50(2).load_torchvision(FIXTURE).unwrap();
+        // fc.weight, fc.bias and one counter per norm.
+        assert_eq!(
+            report,
+            TorchvisionLoad {
+                loaded: 53 * 5,
+                skipped: 2 + 53
+            }
+        );
         let loaded: std::collections::HashMap<String, TensorData> = net
             .collect(None, None, false)
             .into_iter()
@@ -341,7 +368,8 @@ mod tests {
             .init::<Nd>(&Default::default())
             .unwrap()
             .load_torchvision(PTH_FIXTURE)
-            .unwrap();
+            .unwrap()
+            .0;
         let mut store = PytorchStore::from_file(PTH_FIXTURE);
         let mut expect = |actual: TensorData, key: &str| {
             let file = store.get_snapshot(key).unwrap().unwrap().to_data().unwrap();
@@ -372,7 +400,7 @@ mod tests {
 
     #[test]
     fn loaded_network_runs() {
-        let net = r50(2).load_torchvision(FIXTURE).unwrap();
+        let net = r50(2).load_torchvision(FIXTURE).unwrap().0;
         let f = net.forward(Tensor::ones([1, 3, 32, 32], &Default::default()));
         assert_eq!(f.s5.dims(), [1, 64, 1, 1]);
         let finite = f.s5.is_finite().all().into_scalar();

@@ -8,4 +8,4 @@ pub mod refinement;
 pub mod s6;
 
 pub use dynamic_ssm::{DynamicSsm, DynamicSsmConfig};
-pub use placement::{DynamicSsmPlacement, DynamicSsmPlacementConfig};
+pub use placement::{DssmLevels, DynamicSsmPlacementConfig, apply_placed};
