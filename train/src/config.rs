@@ -1,13 +1,17 @@
 //! The configuration of a training run, saved in every checkpoint's `state.json` (the
 //! `model` and `extend_fraction` fields are what `infer` reads back).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use omnitrack_data::clip::{AugmentConfig, ClipConfig, JRDB_EXTEND_FRACTION};
+use omnitrack_model::backbone::BatchNormMode;
+use omnitrack_model::dssm::DssmLevels;
 use omnitrack_model::omnitrack::OmniTrackConfig;
 use omnitrack_model::preset::Preset;
 use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
 
+use crate::TrainError;
 use crate::criterion::CriterionConfig;
 use crate::optim::OptimConfig;
 use crate::schedule::ScheduleConfig;
@@ -98,6 +102,32 @@ pub struct TrainConfig {
     /// summary) instead of stopping the run.
     #[serde(default)]
     pub skip_bad_frames: bool,
+    /// The torchvision ImageNet weights loaded into the backbone before step 0; `None`: the
+    /// backbone starts from `seed` (or from `init`).
+    #[serde(default)]
+    pub backbone_weights: Option<BackboneWeights>,
+}
+
+/// A torchvision ResNet state dict the backbone started from, by name and content.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct BackboneWeights {
+    /// The file, as given.
+    pub path: PathBuf,
+    /// SHA-256 of its bytes, in hex: which weights they were, wherever the file is now.
+    pub sha256: String,
+}
+
+impl BackboneWeights {
+    /// Names and hashes the file at `path`.
+    pub fn of(path: &Path) -> Result<Self, TrainError> {
+        let mut file = std::fs::File::open(path).map_err(|e| TrainError::io(path, e))?;
+        let mut hasher = Sha256::new();
+        std::io::copy(&mut file, &mut hasher).map_err(|e| TrainError::io(path, e))?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            sha256: format!("{:x}", hasher.finalize()),
+        })
+    }
 }
 
 /// Runs saved before the field existed are recalibrated like new ones.
@@ -147,6 +177,7 @@ impl TrainConfig {
             bn_calibration_frames: default_calibration_frames(),
             skip_bad_frames: false,
             init: None,
+            backbone_weights: None,
         }
     }
 
@@ -169,6 +200,131 @@ impl TrainConfig {
             workers: self.workers,
             skip_bad_frames: self.skip_bad_frames,
             ..ClipConfig::small()
+        }
+    }
+}
+
+/// A change to the preset's network from the command line: an ablation of the paper's
+/// Tables 3, 4, 7 and 8, or the input size. It is saved with the network's configuration, so a
+/// resumed run or `infer` reads it back from the checkpoint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NetworkChange {
+    /// No DynamicSSM block (`--no-dssm`).
+    NoDssm,
+    /// No ExpertTrack Memory (`--no-memory`).
+    NoMemory,
+    /// No FlexiTrack instances (`--no-flexitrack`).
+    NoFlexiTrack,
+    /// No denoising instances (`--no-denoising`).
+    NoDenoising,
+    /// DynamicSSM without its deformable refinement stage (`--no-dconv`).
+    NoDconv,
+    /// DynamicSSM without its S6 stage (`--no-ssm`).
+    NoSsm,
+    /// DynamicSSM without its fusion stage (`--no-fusion`).
+    NoFusion,
+    /// Purely learned instances instead of query selection (`--no-query-selection`).
+    NoQuerySelection,
+    /// DynamicSSM blocks on these levels (`--dssm-at`).
+    DssmAt(DssmLevels),
+    /// Network input `[height, width]` (`--input-size`).
+    InputSize([usize; 2]),
+    /// The backbone's BatchNorm frozen, statistics and affine map (`--freeze-backbone-bn`), or
+    /// not.
+    FreezeBackboneBn(bool),
+}
+
+impl NetworkChange {
+    /// The command-line flag that asks for it.
+    pub fn flag(self) -> &'static str {
+        match self {
+            Self::NoDssm => "--no-dssm",
+            Self::NoMemory => "--no-memory",
+            Self::NoFlexiTrack => "--no-flexitrack",
+            Self::NoDenoising => "--no-denoising",
+            Self::NoDconv => "--no-dconv",
+            Self::NoSsm => "--no-ssm",
+            Self::NoFusion => "--no-fusion",
+            Self::NoQuerySelection => "--no-query-selection",
+            Self::DssmAt(_) => "--dssm-at",
+            Self::InputSize(_) => "--input-size",
+            Self::FreezeBackboneBn(_) => "--freeze-backbone-bn",
+        }
+    }
+
+    /// Makes the change in `model`.
+    pub fn apply(self, model: &mut OmniTrackConfig) {
+        match self {
+            Self::NoDssm => model.use_dssm = false,
+            Self::NoMemory => model.use_memory = false,
+            Self::NoFlexiTrack => model.use_flexitrack = false,
+            Self::NoDenoising => model.use_denoising = false,
+            Self::NoDconv => model.dssm.dconv = false,
+            Self::NoSsm => model.dssm.ssm = false,
+            Self::NoFusion => model.dssm.fusion = false,
+            Self::NoQuerySelection => model.query_selection = false,
+            Self::DssmAt(levels) => *model = model.clone().with_dssm_levels(levels),
+            Self::InputSize(size) => model.input_size = size,
+            Self::FreezeBackboneBn(frozen) => {
+                model.backbone.norm_mode = match frozen {
+                    true => BatchNormMode::Frozen,
+                    false => BatchNormMode::Batch,
+                }
+            }
+        }
+    }
+
+    /// Refuses, naming its flag, the first change that would make `model`, the network of a
+    /// run being resumed, another one; a change it already has is accepted.
+    pub fn check_kept(changes: &[Self], model: &OmniTrackConfig) -> Result<(), TrainError> {
+        let written = serde_json::to_value(model).ok();
+        for &change in changes {
+            let mut changed = model.clone();
+            change.apply(&mut changed);
+            if serde_json::to_value(&changed).ok() != written {
+                return Err(TrainError::ChangesNetwork(change.flag()));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_resumed_network_keeps_the_changes_it_has_and_refuses_others_by_flag() {
+        let mut model = Preset::Tiny.config();
+        NetworkChange::NoMemory.apply(&mut model);
+        let kept = [
+            NetworkChange::NoMemory,
+            NetworkChange::DssmAt(DssmLevels::S4),
+            NetworkChange::InputSize(model.input_size),
+            NetworkChange::FreezeBackboneBn(false),
+        ];
+        assert!(NetworkChange::check_kept(&kept, &model).is_ok());
+        for change in [
+            NetworkChange::NoDssm,
+            NetworkChange::NoDconv,
+            NetworkChange::NoSsm,
+            NetworkChange::NoFusion,
+            NetworkChange::NoQuerySelection,
+            NetworkChange::NoFlexiTrack,
+            NetworkChange::NoDenoising,
+            NetworkChange::DssmAt("s3,s4".parse().unwrap()),
+            NetworkChange::InputSize([64, 128]),
+            NetworkChange::FreezeBackboneBn(true),
+        ] {
+            let err =
+                NetworkChange::check_kept(&[NetworkChange::NoMemory, change], &model).unwrap_err();
+            assert_eq!(
+                err.to_string(),
+                format!(
+                    "{} would change the network this run was trained with; resume without it",
+                    change.flag()
+                )
+            );
         }
     }
 }

@@ -68,6 +68,9 @@ pub enum TrainError {
     /// Inputs to the matcher or the loss have inconsistent shapes or out-of-range indices.
     #[error("invalid input: {0}")]
     InvalidInput(String),
+    /// A flag given to a resumed run would change the network it was trained with.
+    #[error("{0} would change the network this run was trained with; resume without it")]
+    ChangesNetwork(&'static str),
     /// The linear sum assignment could not be solved.
     #[error("assignment failed: {0}")]
     Assignment(String),
@@ -77,6 +80,9 @@ pub enum TrainError {
     /// The network could not be built or run.
     #[error(transparent)]
     Model(#[from] omnitrack_model::error::ModelError),
+    /// Backbone weights could not be loaded (the message names the file and the tensor).
+    #[error(transparent)]
+    Weights(#[from] omnitrack_model::backbone::WeightsError),
     /// A data set or image could not be read (the message names the file and line).
     #[error(transparent)]
     Data(#[from] omnitrack_data::DataError),

@@ -8,9 +8,11 @@ use anyhow::{Context, Result, bail};
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 use omnitrack_infer::run_dir::{RUNS_DIR, given_checkpoint};
+use omnitrack_model::dssm::DssmLevels;
+use omnitrack_model::omnitrack::check_input_size;
 use omnitrack_model::preset::Preset;
 use omnitrack_train::checkpoint::{BEST_DIR, CHECKPOINT_DIR, read_state};
-use omnitrack_train::config::{Budget, DataSource, TrainConfig};
+use omnitrack_train::config::{BackboneWeights, Budget, DataSource, NetworkChange, TrainConfig};
 use omnitrack_train::log::ValidationMetrics;
 use omnitrack_train::step::ClipStats;
 use omnitrack_train::trainer::{Progress, Trainer};
@@ -75,6 +77,17 @@ struct Cli {
     /// network must be the one --preset and the ablation flags describe.
     #[arg(long, value_name = "DIR", conflicts_with = "resume")]
     init: Option<PathBuf>,
+    /// Start the backbone from a torchvision ResNet state dict (.pth, .pt or .safetensors) of
+    /// the preset's depth, such as the ImageNet weights (docs/development.md, "Training at the paper's
+    /// scale"); nothing is downloaded. Its name and SHA-256 are saved with the run.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["resume", "init"])]
+    backbone_weights: Option<PathBuf>,
+    /// Freeze the backbone's BatchNorm layers, statistics and affine map (`true` or `false`;
+    /// the flag alone is `true`). Default: frozen for `--preset paper` with
+    /// --backbone-weights, as DETR-family trainers keep pretrained norms at batch 1, where one
+    /// image's statistics are too noisy; otherwise trained.
+    #[arg(long, value_name = "BOOL", num_args = 0..=1, default_missing_value = "true")]
+    freeze_backbone_bn: Option<bool>,
     /// Seed of initialisation, noise and clip sampling.
     #[arg(long, default_value_t = 2025)]
     seed: u64,
@@ -100,16 +113,38 @@ struct Cli {
     /// run.
     #[arg(long)]
     skip_bad_frames: bool,
-    /// Ablation: no DynamicSSM block.
-    #[arg(long)]
+    /// Network input size HxW in pixels, replacing the preset's (e.g. `--preset paper
+    /// --input-size 800x1536`, the paper's training size); both multiples of 32, the backbone's
+    /// stride at S5.
+    #[arg(long, value_name = "HxW", value_parser = parse_input_size)]
+    input_size: Option<[usize; 2]>,
+    /// Ablation (Table 3): no DynamicSSM block.
+    #[arg(long, alias = "no-dynamic-ssm")]
     no_dssm: bool,
-    /// Ablation: no ExpertTrack Memory (a tracklet's content is its last embedding).
+    /// Ablation (Table 7): the backbone levels that carry a DynamicSSM block, any non-empty
+    /// comma-separated subset of s3, s4, s5 (default: s4).
+    #[arg(long, value_name = "STAGES")]
+    dssm_at: Option<DssmLevels>,
+    /// Ablation (Table 8): DynamicSSM without its distortion-aware deformable convolution.
+    #[arg(long)]
+    no_dconv: bool,
+    /// Ablation (Table 8): DynamicSSM without its multi-directional S6 (state-space) layer.
+    #[arg(long)]
+    no_ssm: bool,
+    /// Ablation (Table 8): DynamicSSM without the fusion with its convolutional branch.
+    #[arg(long)]
+    no_fusion: bool,
+    /// Ablation (Table 4): purely learned instances instead of selecting them from the
+    /// encoder's tokens.
+    #[arg(long)]
+    no_query_selection: bool,
+    /// Ablation (Table 3): no ExpertTrack Memory (a tracklet's content is its last embedding).
     #[arg(long)]
     no_memory: bool,
-    /// Ablation: no FlexiTrack instances (no track feedback).
+    /// Ablation (Table 3): no FlexiTrack instances (no track feedback).
     #[arg(long)]
     no_flexitrack: bool,
-    /// Ablation: no denoising instances.
+    /// Ablation (Table 4): no denoising instances.
     #[arg(long)]
     no_denoising: bool,
     /// No progress bar (one line per validation only).
@@ -128,14 +163,22 @@ fn run(cli: Cli) -> Result<()> {
     let (run_dir, mut config) = if cli.resume {
         resumed(&cli)?
     } else {
-        (new_run_dir(&cli), config_from(&cli))
+        (new_run_dir(&cli), config_from(&cli)?)
     };
+    let fresh = !cli.resume && cli.init.is_none();
+    if fresh && cli.preset == Preset::Paper && config.backbone_weights.is_none() {
+        eprintln!(
+            "warning: the paper's ResNet-50 starts from ImageNet weights; without \
+             --backbone-weights it trains from a random initialisation"
+        );
+    }
     if let Some(dir) = &cli.init {
         let found = given_checkpoint(dir).with_context(|| "--init")?;
         println!("starting from the network in {}", found.display());
         config.init = Some(found);
     }
     let device = Default::default();
+    let config_weights = config.backbone_weights.clone();
     let trainer = Trainer::<Backend>::new(config, &run_dir, cli.resume, device);
     // A resumed run reads the data set its state records, which the command line does not name.
     let trainer = if cli.resume {
@@ -143,6 +186,15 @@ fn run(cli: Cli) -> Result<()> {
     } else {
         trainer?
     };
+    if let (Some(report), Some(weights)) = (trainer.backbone_load(), &config_weights) {
+        println!(
+            "backbone weights: {} tensors loaded from {}, 0 missing, 0 unexpected ({} classifier \
+             and counter entries skipped)",
+            report.loaded,
+            weights.path.display(),
+            report.skipped
+        );
+    }
     let data = trainer.data();
     println!("run folder: {}", run_dir.display());
     println!(
@@ -208,7 +260,7 @@ fn positive_minutes(text: &str) -> Result<f64, String> {
     }
 }
 
-fn config_from(cli: &Cli) -> TrainConfig {
+fn config_from(cli: &Cli) -> Result<TrainConfig> {
     let mut c = TrainConfig::for_preset(cli.preset);
     c.seed = cli.seed;
     c.budget = Budget::Minutes(30.0);
@@ -238,11 +290,51 @@ fn config_from(cli: &Cli) -> TrainConfig {
     if let Some(m) = cli.validate_every {
         c.validate_every_minutes = m;
     }
-    c.model.use_dssm &= !cli.no_dssm;
-    c.model.use_memory &= !cli.no_memory;
-    c.model.use_flexitrack &= !cli.no_flexitrack;
-    c.model.use_denoising &= !cli.no_denoising;
-    c
+    if let Some(path) = &cli.backbone_weights {
+        c.backbone_weights = Some(BackboneWeights::of(path)?);
+    }
+    let frozen_by_default = cli.preset == Preset::Paper && cli.backbone_weights.is_some();
+    NetworkChange::FreezeBackboneBn(frozen_by_default).apply(&mut c.model);
+    for change in network_changes(cli) {
+        change.apply(&mut c.model);
+    }
+    Ok(c)
+}
+
+/// The changes to the preset's network that the flags ask for.
+fn network_changes(cli: &Cli) -> Vec<NetworkChange> {
+    use NetworkChange::*;
+    let switches = [
+        (cli.no_dssm, NoDssm),
+        (cli.no_memory, NoMemory),
+        (cli.no_flexitrack, NoFlexiTrack),
+        (cli.no_denoising, NoDenoising),
+        (cli.no_dconv, NoDconv),
+        (cli.no_ssm, NoSsm),
+        (cli.no_fusion, NoFusion),
+        (cli.no_query_selection, NoQuerySelection),
+    ];
+    let switches = switches.into_iter().filter(|(on, _)| *on).map(|(_, c)| c);
+    switches
+        .chain(cli.dssm_at.map(DssmAt))
+        .chain(cli.input_size.map(InputSize))
+        .chain(cli.freeze_backbone_bn.map(FreezeBackboneBn))
+        .collect()
+}
+
+/// Reads `HxW` (e.g. `800x1536`) and checks it suits the backbone.
+fn parse_input_size(s: &str) -> Result<[usize; 2], String> {
+    let (h, w) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("`{s}` is not HxW, such as 800x1536"))?;
+    let side = |v: &str| {
+        v.trim()
+            .parse::<usize>()
+            .map_err(|_| format!("`{s}` is not HxW, such as 800x1536"))
+    };
+    let size = [side(h)?, side(w)?];
+    check_input_size(size).map_err(|e| e.to_string())?;
+    Ok(size)
 }
 
 /// The flags that apply to a new and a resumed run alike: the budget, the BatchNorm
@@ -278,6 +370,8 @@ fn resumed(cli: &Cli) -> Result<(PathBuf, TrainConfig)> {
             state_path.display()
         )
     })?;
+    NetworkChange::check_kept(&network_changes(cli), &config.model)
+        .with_context(|| format!("cannot resume {}", run_dir.display()))?;
     apply_run_flags(cli, &mut config);
     Ok((run_dir, config))
 }

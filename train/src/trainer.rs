@@ -13,6 +13,7 @@ use burn::tensor::backend::AutodiffBackend;
 use omnitrack_data::clip::ClipLoader;
 use omnitrack_data::rng::mix64;
 use omnitrack_infer::Mode;
+use omnitrack_model::backbone::TorchvisionLoad;
 use omnitrack_model::backbone::precise_stats::recalibrate;
 use omnitrack_model::omnitrack::{OmniTrack, OmniTrackConfig};
 use omnitrack_model::ops::TrackerBackend;
@@ -106,6 +107,8 @@ pub struct Trainer<B: AutodiffBackend> {
     resumed_at: Option<u64>,
     /// Step and metrics of the latest validation.
     last_validation: Option<(u64, ValidationMetrics)>,
+    /// What loading the backbone weights did, if this invocation loaded them.
+    backbone_load: Option<TorchvisionLoad>,
 }
 
 impl<B> Trainer<B>
@@ -124,6 +127,7 @@ where
         let mut model = config.model.init::<B>(&device)?;
         let mut optim = config.optim.init::<B>();
         let mut state = fresh_state(&config)?;
+        let mut backbone_load = None;
         if resume {
             let loaded =
                 checkpoint::load::<B, OmniTrack<B>, TrainOptimizer<B>>(run_dir, &model, &device)?;
@@ -133,6 +137,10 @@ where
         } else if let Some(init) = &config.init {
             let record = init_network::<B>(&config, init, &model, &device)?;
             model = model.load_record(record);
+        } else if let Some(weights) = &config.backbone_weights {
+            let (backbone, report) = model.backbone.load_torchvision(&weights.path)?;
+            model.backbone = backbone;
+            backbone_load = Some(report);
         }
         // After the checks above, so that a refused start leaves no empty run folder; for the
         // same reason a new folder goes again when its data are refused.
@@ -175,6 +183,7 @@ where
             seconds_before,
             resumed_at,
             last_validation: None,
+            backbone_load,
         };
         trainer.fit_schedule()?;
         Ok(trainer)
@@ -183,6 +192,11 @@ where
     /// The sequences the run trains and validates on.
     pub fn data(&self) -> &RunData {
         &self.data
+    }
+
+    /// What loading `TrainConfig::backbone_weights` did, in a new run that loaded them.
+    pub fn backbone_load(&self) -> Option<TorchvisionLoad> {
+        self.backbone_load
     }
 
     /// Trains until the budget is spent, validating and checkpointing on the way, and ends with

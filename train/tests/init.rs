@@ -5,9 +5,7 @@ mod common;
 
 use std::path::Path;
 
-use burn::module::{Module, ModuleVisitor, Param};
-use burn::prelude::*;
-use common::{B, tiny_config, trained};
+use common::{B, flatten, tiny_config, trained};
 use omnitrack_train::TrainError;
 use omnitrack_train::config::TrainConfig;
 use omnitrack_train::trainer::Trainer;
@@ -21,21 +19,9 @@ fn config(steps: u64, seed: u64) -> TrainConfig {
     c
 }
 
-/// Every float parameter and statistic of a network, concatenated.
-struct Flatten(Vec<f32>);
-
-impl ModuleVisitor<B> for Flatten {
-    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<B, D>>) {
-        self.0
-            .extend(param.val().into_data().to_vec::<f32>().unwrap());
-    }
-}
-
 /// Runs `config` in `dir` and returns the weights of its last checkpoint.
 fn trained_weights(config: &TrainConfig, dir: &Path) -> Vec<f32> {
-    let mut all = Flatten(Vec::new());
-    trained(config, dir).visit(&mut all);
-    all.0
+    flatten(&trained(config, dir))
 }
 
 #[test]

@@ -5,6 +5,7 @@
 use std::path::Path;
 
 use burn::backend::{Autodiff, NdArray};
+use burn::module::{ModuleVisitor, Param};
 use burn::prelude::*;
 use omnitrack_data::synth::{DEFAULT_SEED, SynthConfig, SynthSequence, SynthSplit};
 use omnitrack_model::omnitrack::OmniTrack;
@@ -88,8 +89,31 @@ pub fn trained(config: &TrainConfig, dir: &Path) -> OmniTrack<B> {
         .unwrap()
         .run(&mut Silent)
         .unwrap();
+    load_network(config, dir)
+}
+
+/// The network of the last checkpoint of `config`'s run in `dir`.
+pub fn load_network(config: &TrainConfig, dir: &Path) -> OmniTrack<B> {
+    let device = Default::default();
     let model = config.model.init::<B>(&device).unwrap();
     let loaded =
         checkpoint::load::<B, OmniTrack<B>, TrainOptimizer<B>>(dir, &model, &device).unwrap();
     model.load_record(loaded.model)
+}
+
+/// Every float parameter and statistic of a module, concatenated.
+struct Flatten(Vec<f32>);
+
+impl ModuleVisitor<B> for Flatten {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<B, D>>) {
+        self.0
+            .extend(param.val().into_data().to_vec::<f32>().unwrap());
+    }
+}
+
+/// Every float parameter and statistic of `module`, in visiting order.
+pub fn flatten<M: Module<B>>(module: &M) -> Vec<f32> {
+    let mut all = Flatten(Vec::new());
+    module.visit(&mut all);
+    all.0
 }
