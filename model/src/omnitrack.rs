@@ -527,7 +527,8 @@ mod tests {
 
     #[test]
     fn a_configuration_written_without_the_placement_puts_the_block_on_s4() {
-        let json = Preset::Tiny.config().to_string();
+        let compact = |c: &OmniTrackConfig| c.to_string().split_whitespace().collect::<String>();
+        let json = compact(&Preset::Tiny.config());
         let old = json.replace(r#""dssm_at":null,"#, "");
         assert_ne!(old, json, "the field must be in the written configuration");
         let config = OmniTrackConfig::load_binary(old.as_bytes()).unwrap();
@@ -536,7 +537,7 @@ mod tests {
         assert!(model.dssm.is_some() && model.dssm_s3.is_none() && model.dssm_s5.is_none());
         // Chosen explicitly, S4 only is written as before, so the two compare equal.
         let explicit = Preset::Tiny.config().with_dssm_levels(DssmLevels::S4);
-        assert_eq!(explicit.to_string(), json);
+        assert_eq!(compact(&explicit), json);
     }
 
     #[test]

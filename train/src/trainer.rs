@@ -138,9 +138,7 @@ where
             let record = init_network::<B>(&config, init, &model, &device)?;
             model = model.load_record(record);
         } else if let Some(weights) = &config.backbone_weights {
-            let (backbone, report) = model.backbone.load_torchvision(&weights.path)?;
-            model.backbone = backbone;
-            backbone_load = Some(report);
+            backbone_load = Some(load_backbone(&mut model, &weights.path)?);
         }
         // After the checks above, so that a refused start leaves no empty run folder; for the
         // same reason a new folder goes again when its data are refused.
@@ -509,6 +507,18 @@ fn init_network<B: AutodiffBackend + TrackerBackend>(
         )));
     }
     checkpoint::load_network::<B, OmniTrack<B>>(init, model, device)
+}
+
+/// Loads torchvision weights into `model`'s backbone. Out of line: the backbone it moves
+/// would otherwise enlarge `Trainer::new`'s frame past a test thread's stack in debug builds.
+#[inline(never)]
+fn load_backbone<B: AutodiffBackend>(
+    model: &mut OmniTrack<B>,
+    path: &Path,
+) -> Result<TorchvisionLoad> {
+    let (backbone, report) = model.backbone.clone().load_torchvision(path)?;
+    model.backbone = backbone;
+    Ok(report)
 }
 
 fn sampler_position(state: &TrainState) -> u64 {

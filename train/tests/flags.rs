@@ -186,8 +186,10 @@ fn every_ablation_and_scale_flag_is_explained_in_help() {
 
 /// The `paper` network (ResNet-50, 6 + 6 layers, d_model 256, 300 instances) at the smallest
 /// input its backbone takes, 32×32, for two steps: it builds, trains and checkpoints, and warns
-/// once that it starts without ImageNet weights.
+/// once that it starts without ImageNet weights. About 80 s in the dev profile on two busy
+/// cores, so it runs on request: `cargo test -p train --test flags -- --ignored`.
 #[test]
+#[ignore = "about 80 s in the dev profile"]
 fn the_paper_network_trains_at_a_small_input_size() {
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("paper");

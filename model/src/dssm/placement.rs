@@ -186,7 +186,8 @@ mod tests {
         let config =
             DynamicSsmPlacementConfig::new([1, 2, 3], DynamicSsmConfig::new(0)).with_levels(levels);
         let json = config.to_string();
-        assert!(json.contains(r#""levels":["s3","s5"]"#), "{json}");
+        let compact: String = json.split_whitespace().collect();
+        assert!(compact.contains(r#""levels":["s3","s5"]"#), "{json}");
         let read = DynamicSsmPlacementConfig::load_binary(json.as_bytes()).unwrap();
         assert_eq!(read.levels, levels);
         assert_eq!("s4".parse::<DssmLevels>().unwrap(), DssmLevels::S4);
