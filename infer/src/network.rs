@@ -245,11 +245,7 @@ pub fn load(checkpoint: &ResolvedCheckpoint) -> Result<Box<dyn FrameModel>> {
         None => CheckpointFiles::shipped(),
     };
     Ok(Box::new(files.tracker::<InferBackend>(&device)?))
- {
-        omnitrack_model::device::probe::<InferBackend>(gpu, &device).map_err(network_error)?;
-    }
-    Ok(Box::new(load_tracker::<InferBackend>(checkpoint, &device)?))
-END}
+}
 
 /// Loads a checkpoint folder's network on any backend.
 pub fn load_tracker<B: TrackerBackend>(
