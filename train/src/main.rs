@@ -2,7 +2,7 @@
 //! panoramas for 30 minutes on the CPU).
 
 use std::path::{Path, PathBuf};
-use std::time::{SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
@@ -432,7 +432,14 @@ fn metrics_line(m: &ValidationMetrics) -> String {
 /// terminal; its lines (validations, notes) are then printed plainly, so logs keep them.
 struct Bar {
     bar: ProgressBar,
+    /// Where the bar cannot be drawn (stderr not a terminal, no `--quiet`), a plain line every
+    /// [`PLAIN_EVERY`], so a log shows the run going on long before its first validation; the
+    /// time and step of the last such line (or of the start).
+    plain: Option<(Instant, u64)>,
 }
+
+/// How often a run without a terminal prints a progress line.
+const PLAIN_EVERY: Duration = Duration::from_secs(60);
 
 impl Bar {
     fn new(quiet: bool) -> Self {
@@ -444,7 +451,8 @@ impl Bar {
         let style = ProgressStyle::with_template("{bar:30} {pos}/{len} {msg} {per_sec} ETA {eta}")
             .unwrap_or_else(|_| ProgressStyle::default_bar());
         bar.set_style(style);
-        Self { bar }
+        let plain = (!quiet && bar.is_hidden()).then(|| (Instant::now(), 0));
+        Self { bar, plain }
     }
 }
 
@@ -453,6 +461,14 @@ impl Progress for Bar {
         self.bar.set_length(total);
         self.bar.set_position(step);
         self.bar.set_message(format!("loss {:.3}", stats.loss));
+        if let Some((at, from)) = self.plain.filter(|(at, _)| at.elapsed() >= PLAIN_EVERY) {
+            let rate = step.saturating_sub(from) as f64 / at.elapsed().as_secs_f64();
+            println!(
+                "step {step}/{total}: loss {:.3}, {rate:.2} steps/s",
+                stats.loss
+            );
+            self.plain = Some((Instant::now(), step));
+        }
     }
 
     fn validated(&mut self, step: u64, metrics: &ValidationMetrics) {
