@@ -87,7 +87,9 @@ fn scan<B: SelectiveScanBackend + DeviceMemory>(s: ScanShape, dev: &B::Device) -
     };
     let gy = Tensor::<B, 3>::random([s.batch, kd, s.length], u(-1.0, 1.0), dev);
     B::memory_cleanup(dev);
-    let fwd = time::<B>(dev, 3, || drop(B::selective_scan(input.clone().into_primitives())));
+    let fwd = time::<B>(dev, 3, || {
+        drop(B::selective_scan(input.clone().into_primitives()))
+    });
     let bwd = time::<B>(dev, 3, || {
         drop(B::selective_scan_backward(
             input.clone().into_primitives(),
@@ -110,8 +112,20 @@ fn sampling<B: BilinearSamplingBackend + DeviceMemory>(small: bool, dev: &B::Dev
     let tokens: usize = levels.iter().map(|(h, w)| h * w).sum();
     let cdiv = if small { 4 } else { 1 };
     let cases = [
-        ("encoder_attention", 8, tokens * 4, 32 / cdiv, levels.clone()),
-        ("dssm_deform_conv", 1, levels[1].0 * levels[1].1 * 9, 1024 / cdiv, vec![levels[1]]),
+        (
+            "encoder_attention",
+            8,
+            tokens * 4,
+            32 / cdiv,
+            levels.clone(),
+        ),
+        (
+            "dssm_deform_conv",
+            1,
+            levels[1].0 * levels[1].1 * 9,
+            1024 / cdiv,
+            vec![levels[1]],
+        ),
     ];
     let mut out = serde_json::Map::new();
     for (name, maps, samples, channels, lv) in cases {
@@ -148,7 +162,11 @@ fn sampling<B: BilinearSamplingBackend + DeviceMemory>(small: bool, dev: &B::Dev
     Value::Object(out)
 }
 
-fn forward<B: TrackerBackend + DeviceMemory>(preset: Preset, frames: usize, dev: &B::Device) -> Value {
+fn forward<B: TrackerBackend + DeviceMemory>(
+    preset: Preset,
+    frames: usize,
+    dev: &B::Device,
+) -> Value {
     let config = preset.config();
     let model = match config.init::<B>(dev) {
         Ok(m) => m.fold_batchnorm(),
@@ -158,7 +176,11 @@ fn forward<B: TrackerBackend + DeviceMemory>(preset: Preset, frames: usize, dev:
     B::memory_cleanup(dev);
     let run = || {
         let image = Tensor::random([1, 3, h, w], Distribution::Normal(0.0, 1.0), dev);
-        let input = FrameInput { image, tracks: None, denoising: None };
+        let input = FrameInput {
+            image,
+            tracks: None,
+            denoising: None,
+        };
         match model.forward(input) {
             Ok(o) => drop(o.last().logits.clone().into_data()),
             Err(e) => fail(&e.to_string()),
@@ -178,13 +200,19 @@ fn train<B: AutodiffBackend + TrackerBackend + DeviceMemory>(
     dev: &B::Device,
 ) -> Value {
     let config = TrainConfig::for_preset(preset);
-    let synth = SynthConfig { frames: 20, ..SynthConfig::default() };
+    let synth = SynthConfig {
+        frames: 20,
+        ..SynthConfig::default()
+    };
     let sequence = SynthSequence::for_split(&synth, DEFAULT_SEED, SynthSplit::Train, 0)
         .and_then(|s| s.into_sequence())
         .unwrap_or_else(|e| fail(&e.to_string()));
     let mut loader = ClipLoader::new(Arc::new(vec![sequence]), &config.clip_config(), 0)
         .unwrap_or_else(|e| fail(&e.to_string()));
-    let mut model = config.model.init::<B>(dev).unwrap_or_else(|e| fail(&e.to_string()));
+    let mut model = config
+        .model
+        .init::<B>(dev)
+        .unwrap_or_else(|e| fail(&e.to_string()));
     let mut optimizer = config.optim.init::<B>();
     B::memory_cleanup(dev);
     let (mut seconds, mut frames) = (0.0, 0usize);
@@ -219,7 +247,11 @@ where
     if let Err(e) = probe::<B::InnerBackend>(backend, &dev) {
         return json!({"error": e.to_string()});
     }
-    let shape = if small { ScanShape::SMALL_S4 } else { ScanShape::PAPER_S4 };
+    let shape = if small {
+        ScanShape::SMALL_S4
+    } else {
+        ScanShape::PAPER_S4
+    };
     let (fwd_preset, train_presets, frames) = if small {
         (Preset::Small, [Preset::Tiny, Preset::Small], 3)
     } else {
@@ -266,9 +298,14 @@ fn main() {
             "cuda" => check::<burn::backend::Autodiff<burn::backend::Cuda>>("cuda", small),
             #[cfg(feature = "wgpu")]
             "wgpu" => check::<burn::backend::Autodiff<burn::backend::Wgpu>>("wgpu", small),
-            other => json!({"error": format!("backend {other} is not built in (features wgpu, cuda)")}),
+            other => {
+                json!({"error": format!("backend {other} is not built in (features wgpu, cuda)")})
+            }
         };
         out.insert(b, figures);
     }
-    println!("{}", serde_json::to_string_pretty(&Value::Object(out)).unwrap_or_default());
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&Value::Object(out)).unwrap_or_default()
+    );
 }
