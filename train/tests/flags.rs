@@ -11,8 +11,14 @@ const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../model/fixtures")
 /// `train` on the tiny preset for `steps` steps on one short synthetic sequence, into `out`,
 /// with `extra` flags.
 fn train(out: &Path, steps: &str, extra: &[&str]) -> Output {
+    train_preset(out, "tiny", steps, extra)
+}
+
+/// `train` on `preset` for `steps` steps on one short synthetic sequence, into `out`, with
+/// `extra` flags.
+fn train_preset(out: &Path, preset: &str, steps: &str, extra: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_train"))
-        .args(["--preset", "tiny", "--max-steps", steps])
+        .args(["--preset", preset, "--max-steps", steps])
         .args([
             "--train-sequences",
             "1",
@@ -194,27 +200,7 @@ fn the_paper_network_trains_at_a_small_input_size() {
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("paper");
     let started = Instant::now();
-    let output = Command::new(env!("CARGO_BIN_EXE_train"))
-        .args([
-            "--preset",
-            "paper",
-            "--input-size",
-            "32x32",
-            "--max-steps",
-            "2",
-        ])
-        .args([
-            "--train-sequences",
-            "1",
-            "--val-sequences",
-            "0",
-            "--frames",
-            "6",
-        ])
-        .args(["--bn-calibration-frames", "0", "--quiet", "--out"])
-        .arg(&run)
-        .output()
-        .unwrap();
+    let output = train_preset(&run, "paper", "2", &["--input-size", "32x32"]);
     let err = String::from_utf8_lossy(&output.stderr);
     assert!(output.status.success(), "{err}");
     eprintln!(
