@@ -14,8 +14,6 @@
 //! result files, [`visualize`] draws the tracks, and [`run_dir`] finds the checkpoint; the
 //! `infer` binary ties them together.
 
-#![warn(missing_docs)]
-
 pub mod association;
 pub mod branch_controller;
 mod decision;
