@@ -30,17 +30,28 @@ use crate::tracklet::TrackState;
 use crate::tracklet_manager::LiveTracklet;
 
 /// The CPU backend of the binaries (docs/architecture.md, "Crates"), or wgpu with the `wgpu`
-/// feature, or CUDA with the `cuda` feature (which wins when both are on).
-#[cfg(not(any(feature = "wgpu", feature = "cuda")))]
-pub type InferBackend = burn::backend::Flex;
-/// The CPU backend of the binaries (docs/architecture.md, "Crates"), or wgpu with the `wgpu`
-/// feature, or CUDA with the `cuda` feature (which wins when both are on).
-#[cfg(all(feature = "wgpu", not(feature = "cuda")))]
-pub type InferBackend = burn::backend::Wgpu;
-/// The CPU backend of the binaries (docs/architecture.md, "Crates"), or wgpu with the `wgpu`
-/// feature, or CUDA with the `cuda` feature (which wins when both are on).
-#[cfg(feature = "cuda")]
-pub type InferBackend = burn::backend::Cuda;
+/// feature, or CUDA with the `cuda` feature (which wins when both are on). `train` trains on
+/// this backend too, so the two binaries always agree.
+pub type InferBackend = backend::Selected;
+/// The GPU backend [`InferBackend`] is, as its cargo feature (`wgpu` or `cuda`), or `None` for
+/// the CPU default. Decided by this crate's features, not the model crate's: a workspace test
+/// build turns on `model/wgpu` for the kernel tests while the binaries stay on the CPU.
+pub const GPU_BACKEND: Option<&str> = backend::GPU;
+
+mod backend {
+    #[cfg(not(any(feature = "wgpu", feature = "cuda")))]
+    pub type Selected = burn::backend::Flex;
+    #[cfg(not(any(feature = "wgpu", feature = "cuda")))]
+    pub const GPU: Option<&str> = None;
+    #[cfg(all(feature = "wgpu", not(feature = "cuda")))]
+    pub type Selected = burn::backend::Wgpu;
+    #[cfg(all(feature = "wgpu", not(feature = "cuda")))]
+    pub const GPU: Option<&str> = Some("wgpu");
+    #[cfg(feature = "cuda")]
+    pub type Selected = burn::backend::Cuda;
+    #[cfg(feature = "cuda")]
+    pub const GPU: Option<&str> = Some("cuda");
+}
 
 /// The part of a run's configuration inference needs (written by `train` in `state.json`).
 #[derive(Debug, Clone, Deserialize)]
@@ -237,7 +248,7 @@ fn network_error(e: impl std::fmt::Display) -> InferError {
 /// the binaries' backend.
 pub fn load(checkpoint: &ResolvedCheckpoint) -> Result<Box<dyn FrameModel>> {
     let device = Default::default();
-    if let Some(gpu) = omnitrack_model::device::GPU_BACKEND {
+    if let Some(gpu) = GPU_BACKEND {
         omnitrack_model::device::probe::<InferBackend>(gpu, &device).map_err(network_error)?;
     }
     let files = match checkpoint.folder() {

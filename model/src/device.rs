@@ -59,16 +59,6 @@ pub fn probe<B: Backend>(backend: &'static str, device: &B::Device) -> Result<()
     }
 }
 
-/// The GPU backend this build of the crate runs the network on, if any (`cuda` when both
-/// GPU features are on, as the binaries choose).
-pub const GPU_BACKEND: Option<&str> = if cfg!(feature = "cuda") {
-    Some("cuda")
-} else if cfg!(feature = "wgpu") {
-    Some("wgpu")
-} else {
-    None
-};
-
 /// Device memory figures of a backend's memory pool, for benchmarks and the GPU check.
 pub trait DeviceMemory: burn::tensor::backend::Backend {
     /// Bytes the memory pool has reserved on the device (cubecl keeps reserved pages until

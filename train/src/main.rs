@@ -17,12 +17,8 @@ use omnitrack_train::log::ValidationMetrics;
 use omnitrack_train::step::ClipStats;
 use omnitrack_train::trainer::{Progress, Trainer};
 
-#[cfg(not(any(feature = "wgpu", feature = "cuda")))]
-type Backend = burn::backend::Autodiff<burn::backend::Flex>;
-#[cfg(all(feature = "wgpu", not(feature = "cuda")))]
-type Backend = burn::backend::Autodiff<burn::backend::Wgpu>;
-#[cfg(feature = "cuda")]
-type Backend = burn::backend::Autodiff<burn::backend::Cuda>;
+/// The backend `infer` tracks on (Flex, or wgpu / CUDA by this crate's features), with autodiff.
+type Backend = burn::backend::Autodiff<omnitrack_infer::network::InferBackend>;
 
 /// Train the OmniTrack++ panoramic tracker.
 ///
@@ -180,7 +176,7 @@ fn run(cli: Cli) -> Result<()> {
         config.init = Some(found);
     }
     let device = Default::default();
-    if let Some(gpu) = omnitrack_model::device::GPU_BACKEND {
+    if let Some(gpu) = omnitrack_infer::network::GPU_BACKEND {
         omnitrack_model::device::probe::<Backend>(gpu, &device)?;
     }
     let config_weights = config.backbone_weights.clone();
