@@ -44,9 +44,28 @@ pub fn decode_fitting_record<B: Backend, M: Module<B>>(
     device: &B::Device,
 ) -> Result<M::Record, RecordLayoutError> {
     check_record_fits(module, &bytes)?;
-    NetworkRecorder::default()
-        .load(bytes, device)
+    on_decode_stack(|| NetworkRecorder::default().load(bytes, device))
+        .map_err(RecordLayoutError::Unreadable)?
         .map_err(|e| RecordLayoutError::Unreadable(load_error_message(&e)))
+}
+
+/// Stack of the thread that decodes a record. Serde's decoding of a whole network record
+/// (every module's tensors held inline in one nested value) recurses deeply; unoptimised it
+/// needs more than the 2 MiB of a test thread, and the record only grows with the network.
+const DECODE_STACK_BYTES: usize = 64 << 20;
+
+/// Runs `decode` on its own thread with a [`DECODE_STACK_BYTES`] stack (reserved, not
+/// touched, until used), so that loading a record works from any thread. A panic inside
+/// `decode` goes on in the caller; a thread that cannot be started is an error.
+pub fn on_decode_stack<T: Send>(decode: impl FnOnce() -> T + Send) -> Result<T, String> {
+    std::thread::scope(|scope| {
+        let handle = std::thread::Builder::new()
+            .name("record-decode".into())
+            .stack_size(DECODE_STACK_BYTES)
+            .spawn_scoped(scope, decode)
+            .map_err(|e| format!("cannot start the thread that decodes the record: {e}"))?;
+        handle.join().map_err(|panic| std::panic::resume_unwind(panic))
+    })
 }
 
 /// What a failed [`Recorder::load`] of bytes means, in one line: they cannot be decoded, so the

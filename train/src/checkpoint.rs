@@ -21,7 +21,7 @@ use burn::optim::Optimizer;
 use burn::record::{FullPrecisionSettings, NamedMpkBytesRecorder, Record, Recorder};
 use burn::tensor::backend::AutodiffBackend;
 use omnitrack_model::record_hash::{RecordHashes, read_record_file};
-use omnitrack_model::record_layout::{decode_fitting_record, load_error_message};
+use omnitrack_model::record_layout::{decode_fitting_record, load_error_message, on_decode_stack};
 use serde::{Deserialize, Serialize};
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -267,10 +267,10 @@ fn read_record<B: AutodiffBackend, R: Record<B>>(
     device: &B::Device,
 ) -> Result<R> {
     let bytes = read_record_file(dir, name, hashes)?;
-    Recorder::<B>::load(&Bytes::default(), bytes, device).map_err(|e| TrainError::Record {
-        path: dir.join(name),
-        message: load_error_message(&e),
-    })
+    let error = |message| TrainError::Record { path: dir.join(name), message };
+    on_decode_stack(|| Recorder::<B>::load(&Bytes::default(), bytes, device))
+        .map_err(error)?
+        .map_err(|e| error(load_error_message(&e)))
 }
 
 #[cfg(test)]
