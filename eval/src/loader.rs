@@ -4,8 +4,11 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use omnitrack_data::jrdb::{self, Occlusion};
-use omnitrack_data::{DataError, mot};
+use omnitrack_data::DataError;
+use omnitrack_data::format::{
+    jrdb::{self, Occlusion},
+    mot,
+};
 
 use crate::combine::SequenceResult;
 use crate::error::Result;
@@ -403,8 +406,8 @@ fn load_jrdb(job: &Job) -> Result<(SeqInput, Preproc)> {
 mod tests {
     use super::*;
     use omnitrack_data::BBox;
-    use omnitrack_data::jrdb::TrackingRow;
-    use omnitrack_data::mot::{GtRow, ResultRow, SeqInfo};
+    use omnitrack_data::format::jrdb::TrackingRow;
+    use omnitrack_data::format::mot::{GtRow, ResultRow, SeqInfo};
 
     fn opts(format: Format) -> Options {
         Options {

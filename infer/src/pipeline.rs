@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use image::RgbImage;
 use omnitrack_data::BBox;
 use omnitrack_data::dataset::Format;
-use omnitrack_data::mot::ResultRow;
+use omnitrack_data::format::mot::ResultRow;
 use omnitrack_data::sequence::{Annotation, Frame, Sequence};
 
 use crate::branch_controller::Mode;

@@ -5,8 +5,8 @@
 use std::path::{Path, PathBuf};
 
 use omnitrack_data::dataset::Format;
-use omnitrack_data::jrdb::{self, TrackingRow};
-use omnitrack_data::mot::{self, ResultRow};
+use omnitrack_data::format::jrdb::{self, TrackingRow};
+use omnitrack_data::format::mot::{self, ResultRow};
 
 use crate::error::{InferError, Result};
 

@@ -9,7 +9,7 @@ use std::path::Path;
 use omnitrack_data::dataset::jrdb::{image_dir, label_path, write_stitched_labels};
 use omnitrack_data::dataset::split::read_dataset;
 use omnitrack_data::dataset::{Format, ReadOptions};
-use omnitrack_data::jrdb::{StitchedFrame, StitchedLabel};
+use omnitrack_data::format::jrdb::{StitchedFrame, StitchedLabel};
 use omnitrack_data::sequence::Sequence;
 use omnitrack_data::synth::{SynthConfig, SynthSequence, SynthSplit};
 use omnitrack_eval::{Options, Summary, evaluate_dirs};

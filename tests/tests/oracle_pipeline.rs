@@ -6,7 +6,7 @@
 use std::path::Path;
 
 use omnitrack_data::BBox;
-use omnitrack_data::mot::{ResultRow, write_results};
+use omnitrack_data::format::mot::{ResultRow, write_results};
 use omnitrack_data::synth::{SynthConfig, SynthSequence, SynthSplit};
 use omnitrack_eval::{Format, Options, evaluate_dirs};
 use omnitrack_infer::{DecoderOutput, FrameOutputs, ManagerConfig, Mode, TrackletManager};

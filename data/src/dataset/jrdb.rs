@@ -19,7 +19,7 @@ use serde_json::json;
 
 use super::{Guard, Loaded, ReadOptions, Warnings};
 use crate::error::{DataError, Result};
-use crate::jrdb::{Occlusion, StitchedFrame, StitchedLabel, read_stitched_labels};
+use crate::format::jrdb::{Occlusion, StitchedFrame, StitchedLabel, read_stitched_labels};
 use crate::sequence::{Annotation, Frame, ImageSource, Sequence};
 
 /// JRDB's frame rate.

@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 
 use super::{Guard, Loaded, ReadOptions, Warnings};
 use crate::error::{DataError, Result};
-use crate::mot::{GtRow, parse_gt, read_seqinfo};
+use crate::format::mot::{GtRow, parse_gt, read_seqinfo};
 use crate::sequence::{Annotation, Frame, ImageSource, Sequence};
 use crate::text::read_text;
 
@@ -270,8 +270,8 @@ fn gt_line(
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use crate::format::mot::{SeqInfo, format_gt, write_seqinfo};
     use crate::geometry::BBox;
-    use crate::mot::{SeqInfo, format_gt, write_seqinfo};
     use image::RgbImage;
     use proptest::prelude::*;
 

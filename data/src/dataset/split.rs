@@ -188,8 +188,8 @@ mod tests {
     use super::*;
     use crate::dataset::jrdb::tests::{fixture as jrdb_fixture, label};
     use crate::dataset::mot::tests::fixture as mot_fixture;
+    use crate::format::jrdb::StitchedFrame;
     use crate::geometry::BBox;
-    use crate::jrdb::StitchedFrame;
     use proptest::prelude::*;
 
     fn names(v: &[&str]) -> Vec<String> {

@@ -37,7 +37,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use image::RgbImage;
 
 use crate::error::{DataError, Result};
-use crate::mot::{GtRow, SeqInfo, write_gt, write_seqinfo};
+use crate::format::mot::{GtRow, SeqInfo, write_gt, write_seqinfo};
 use crate::rng::{Rng, mix64};
 use crate::sequence::{Annotation, Frame, ImageSource, RenderFrame, Sequence};
 use backdrop::Backdrop;

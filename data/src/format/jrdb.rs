@@ -17,9 +17,9 @@ use std::path::Path;
 
 use serde::Deserialize;
 
+use super::fields::{parse_box, parse_float, parse_frame, parse_int, parse_rows};
 use crate::error::{DataError, Result};
 use crate::geometry::BBox;
-use crate::mot::{parse_box, parse_float, parse_frame, parse_int, split_fields};
 use crate::text::{read_text, write_text};
 
 /// Width of the JRDB stitched panorama in pixels (`calibration/defaults.yaml`).
@@ -238,23 +238,10 @@ impl TrackingRow {
 
 /// Parses JRDB tracking text (at least 10 columns a line). `path` is used in error messages only.
 pub fn parse_tracking(text: &str, path: &Path) -> Result<Vec<TrackingRow>> {
-    let mut out = Vec::with_capacity(text.len() / 80);
-    let mut fields = Vec::with_capacity(20);
-    for (i, line) in text.lines().enumerate() {
-        let line = line.trim();
-        if line.is_empty() {
-            continue;
-        }
-        split_fields(line, &mut fields);
-        out.push(tracking_row(&fields).map_err(|m| DataError::parse(path, i + 1, m))?);
-    }
-    Ok(out)
+    parse_rows(text, path, 10, tracking_row)
 }
 
 fn tracking_row(f: &[&str]) -> std::result::Result<TrackingRow, String> {
-    if f.len() < 10 {
-        return Err(format!("expected at least 10 fields, found {}", f.len()));
-    }
     let frame = parse_frame(f[0], 0)?;
     let id = parse_int(f[1]).map_err(|m| format!("id: {m}"))?;
     let truncation = parse_float(f[3]).map_err(|m| format!("truncation: {m}"))?;
