@@ -14,6 +14,9 @@ pub enum EvalError {
     /// The assignment solver rejected a matrix (it holds a NaN or an infinity).
     #[error("assignment failed: {0}")]
     Assignment(String),
+    /// The worker threads could not be started.
+    #[error("cannot start the evaluation threads: {0}")]
+    Threads(#[from] rayon::ThreadPoolBuildError),
     /// Two evaluations cannot be compared sequence by sequence.
     #[error("cannot compare: {0}")]
     Compare(String),

@@ -2,13 +2,13 @@
 //! MOTChallenge or the JRDB layout, and evaluating them in parallel.
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use omnitrack_data::DataError;
 use omnitrack_data::format::{
     jrdb::{self, Occlusion},
     mot,
 };
+use rayon::prelude::*;
 
 use crate::combine::SequenceResult;
 use crate::error::Result;
@@ -77,43 +77,27 @@ pub fn evaluate_dirs(gt_root: &Path, pred_dir: &Path, opts: &Options) -> Result<
     evaluate_jobs(&discover(gt_root, pred_dir, opts)?, opts)
 }
 
-/// Evaluates the sequences [`discover`] found; a job without a result file scores as an empty
-/// tracker output.
+/// Evaluates the sequences [`discover`] found, on `opts.threads` threads; a job without a
+/// result file scores as an empty tracker output. The first failing job, in job order, gives
+/// the error.
 pub fn evaluate_jobs(jobs: &[Job], opts: &Options) -> Result<Evaluation> {
-    let results = run_parallel(jobs, opts.threads, |job| {
-        let (input, preproc) = load(job, opts)?;
-        SequenceResult::evaluate(&SeqData::build(&input, preproc)?)
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(opts.threads.max(1))
+        .build()?;
+    // An indexed parallel iterator collects in job order.
+    let results: Vec<Result<SequenceResult>> = pool.install(|| {
+        jobs.par_iter()
+            .map(|job| {
+                let (input, preproc) = load(job, opts)?;
+                SequenceResult::evaluate(&SeqData::build(&input, preproc)?)
+            })
+            .collect()
     });
     let mut sequences = Vec::with_capacity(jobs.len());
     for (job, r) in jobs.iter().zip(results) {
         sequences.push((job.name.clone(), r?));
     }
     Ok(Evaluation::new(sequences))
-}
-
-/// Runs `f` on every job with `threads` workers; results come back in job order.
-fn run_parallel<T: Send>(jobs: &[Job], threads: usize, f: impl Fn(&Job) -> T + Sync) -> Vec<T> {
-    let next = AtomicUsize::new(0);
-    let mut done: Vec<(usize, T)> = std::thread::scope(|s| {
-        let workers: Vec<_> = (0..threads.clamp(1, jobs.len().max(1)))
-            .map(|_| {
-                s.spawn(|| {
-                    let mut out = Vec::new();
-                    loop {
-                        let i = next.fetch_add(1, Ordering::Relaxed);
-                        let Some(job) = jobs.get(i) else { break out };
-                        out.push((i, f(job)));
-                    }
-                })
-            })
-            .collect();
-        workers
-            .into_iter()
-            .flat_map(|w| w.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
-            .collect()
-    });
-    done.sort_by_key(|(i, _)| *i);
-    done.into_iter().map(|(_, r)| r).collect()
 }
 
 /// Lists the sequences to evaluate and checks the result folder: every `<name>.txt` in it must
