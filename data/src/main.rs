@@ -7,7 +7,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
-use omnitrack_data::dataset::split::{detect_format, read_sequence, sequence_names};
+use omnitrack_data::dataset::split::{detect_format, read_sequence, select_sequences};
 use omnitrack_data::dataset::{Format, Loaded, ReadOptions};
 use omnitrack_data::preview::write_preview;
 use omnitrack_data::synth::{
@@ -53,9 +53,10 @@ struct DataArgs {
     /// Format of the root (detected when absent: JRDB if it has images/image_stitched).
     #[arg(long, value_parser = parse_format)]
     format: Option<Format>,
-    /// Only this sequence (repeatable).
-    #[arg(long = "sequence")]
-    sequences: Vec<String>,
+    /// Only these sequences (comma-separated names), as in `infer` and `eval`. Default: all
+    /// of them.
+    #[arg(long, value_name = "A,B", value_delimiter = ',')]
+    seqs: Vec<String>,
     /// Leave out bad frames (a missing, truncated, empty, undecodable or wrong-size image) and
     /// bad ground-truth lines, counted in a warning, instead of failing.
     #[arg(long)]
@@ -169,11 +170,7 @@ fn load(args: &DataArgs) -> Result<Vec<Loaded>> {
         visible_only: !args.all_occlusions,
         ..ReadOptions::default()
     };
-    let names = if args.sequences.is_empty() {
-        sequence_names(&args.data, format, &options)?
-    } else {
-        args.sequences.clone()
-    };
+    let names = select_sequences(&args.data, format, &options, &args.seqs)?;
     let mut out = Vec::with_capacity(names.len());
     for name in &names {
         let loaded = read_sequence(&args.data, name, format, &options)?;

@@ -59,6 +59,30 @@ fn synth_check_preview_round() {
         report.contains("synth-test-0001: 5 frames, 128x32") && report.contains("2 sequences"),
         "{report}"
     );
+    let one = data()
+        .args(["check", "--seqs", "synth-test-0001", "--data"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_success(&one);
+    let report = String::from_utf8_lossy(&one.stdout);
+    assert!(
+        report.contains("synth-test-0001: 5 frames")
+            && !report.contains("synth-test-0000")
+            && report.contains("1 sequences"),
+        "{report}"
+    );
+    let unknown = data()
+        .args(["check", "--seqs", "synth-test-0001,nope", "--data"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&unknown.stderr);
+    assert!(
+        !unknown.status.success()
+            && err.contains("no sequence `nope` (found: synth-test-0000, synth-test-0001)"),
+        "{err}"
+    );
     let sheets = dir.path().join("sheets");
     let preview = data()
         .arg("preview")

@@ -217,15 +217,7 @@ fn read_input(
         skip_bad_frames,
         ..ReadOptions::default()
     };
-    let all = dataset::split::sequence_names(root, format, &options)?;
-    if let Some(unknown) = seqs.iter().find(|s| !all.contains(s)) {
-        bail!(
-            "{}: no sequence `{unknown}` (found: {})",
-            root.display(),
-            all.join(", ")
-        );
-    }
-    let names = if seqs.is_empty() { all } else { seqs.to_vec() };
+    let names = dataset::split::select_sequences(root, format, &options, seqs)?;
     let sequences = names
         .iter()
         .map(|name| {

@@ -70,6 +70,23 @@ pub fn sequence_names(root: &Path, format: Format, options: &ReadOptions) -> Res
     Ok(names)
 }
 
+/// The sequences of `root` that `--seqs` selects: all of them when `seqs` is empty, else `seqs`
+/// in the given order. A name that is not under `root` is an error naming `root` and listing
+/// the names found.
+pub fn select_sequences(
+    root: &Path,
+    format: Format,
+    options: &ReadOptions,
+    seqs: &[String],
+) -> Result<Vec<String>> {
+    let all = sequence_names(root, format, options)?;
+    if let Some(unknown) = seqs.iter().find(|s| !all.contains(s)) {
+        let message = format!("no sequence `{unknown}` (found: {})", all.join(", "));
+        return Err(DataError::invalid(root, message));
+    }
+    Ok(if seqs.is_empty() { all } else { seqs.to_vec() })
+}
+
 /// Reads sequence `name` of `root`.
 pub fn read_sequence(
     root: &Path,
