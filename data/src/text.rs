@@ -4,6 +4,7 @@
 
 use std::path::Path;
 
+use crate::durable::write_atomic;
 use crate::error::{DataError, Result};
 
 /// The UTF-8 encoding of U+FEFF, the byte-order mark.
@@ -41,12 +42,10 @@ pub fn decode_text(mut bytes: Vec<u8>, path: &Path) -> Result<String> {
     })
 }
 
-/// Writes a whole text file, creating the parent folders.
+/// Writes a whole text file atomically, creating the parent folders (see
+/// [`write_atomic`]).
 pub fn write_text(path: &Path, text: &str) -> Result<()> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
-    }
-    std::fs::write(path, text).map_err(|e| DataError::io(path, e))
+    write_atomic(path, text.as_bytes())
 }
 
 #[cfg(test)]

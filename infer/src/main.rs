@@ -301,7 +301,7 @@ fn evaluate(input: &Input, out: &Path) -> Result<()> {
     let evaluation = loader::evaluate_jobs(&jobs, &options)?;
     println!("{}", evaluation.table());
     let path = out.join("metrics.json");
-    writer::write_atomic(&path, evaluation.to_json().as_bytes())?;
+    omnitrack_data::durable::write_atomic(&path, evaluation.to_json().as_bytes())?;
     println!("metrics written to {}", path.display());
     Ok(())
 }

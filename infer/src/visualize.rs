@@ -10,13 +10,13 @@ use std::path::{Path, PathBuf};
 use font8x8::UnicodeFonts;
 use image::{ImageFormat, Rgb, RgbImage};
 use omnitrack_data::BBox;
+use omnitrack_data::durable::write_atomic;
 use omnitrack_data::preview::id_colour;
 
 use crate::error::{InferError, Result};
 use crate::pipeline::FrameEvent;
 use crate::tracklet::Tracklet;
 use crate::tracklet_manager::OutputTrack;
-use crate::writer::write_atomic;
 
 /// Glyph size of the bitmap font, in pixels at scale 1.
 const GLYPH: i64 = 8;
@@ -145,7 +145,7 @@ pub fn write_png(path: &Path, image: &RgbImage) -> Result<()> {
             path: path.to_path_buf(),
             message: format!("cannot encode PNG: {e}"),
         })?;
-    write_atomic(path, bytes.get_ref())
+    Ok(write_atomic(path, bytes.get_ref())?)
 }
 
 /// Draws the tracks of one pipeline frame and writes it under `out_dir`; returns the path, or

@@ -1,14 +1,15 @@
 //! Result files: MOTChallenge `<seq>.txt` (`frame,id,x,y,w,h,conf,-1,-1,-1`) or the KITTI-like
-//! JRDB submission format, written atomically so that an interrupted run never leaves a half
-//! file behind.
+//! JRDB submission format, written atomically ([`write_atomic`]) so that an interrupted run
+//! never leaves a half file behind.
 
 use std::path::{Path, PathBuf};
 
 use omnitrack_data::dataset::Format;
+use omnitrack_data::durable::{self, write_atomic};
 use omnitrack_data::format::jrdb::{self, TrackingRow};
 use omnitrack_data::format::mot::{self, ResultRow};
 
-use crate::error::{InferError, Result};
+use crate::error::Result;
 
 /// The result rows as the text of a `<seq>.txt` file in `format`. JRDB rows are pedestrians
 /// (the class JRDB evaluates) with the frame numbers as given, which the JRDB reader keeps
@@ -43,42 +44,11 @@ pub fn write_sequence(
     Ok(path)
 }
 
-/// Writes `bytes` to `path` through a temporary file in the same folder and a rename, so that
-/// readers see either the old file or the complete new one. Parent folders are created.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path.parent().filter(|d| !d.as_os_str().is_empty());
-    if let Some(dir) = dir {
-        std::fs::create_dir_all(dir).map_err(|e| InferError::io(dir, &e))?;
-    }
-    let tmp = temp_path(path)?;
-    let written = std::fs::write(&tmp, bytes).and_then(|()| std::fs::rename(&tmp, path));
-    written.map_err(|e| {
-        // Best effort: the temporary file is useless once the write failed.
-        let _ = std::fs::remove_file(&tmp);
-        InferError::io(path, &e)
-    })
-}
-
 /// Creates the output folder `dir` and proves it writable by writing and removing a probe
 /// file, so that a read-only folder stops a run before anything is tracked rather than when
 /// the first result file is written.
 pub fn prepare_out_dir(dir: &Path) -> Result<()> {
-    std::fs::create_dir_all(dir).map_err(|e| InferError::io(dir, &e))?;
-    let probe = dir.join(".write-check");
-    std::fs::write(&probe, b"")
-        .and_then(|()| std::fs::remove_file(&probe))
-        .map_err(|e| InferError::io(dir, &e))
-}
-
-/// `<path>.tmp` next to `path` (the rename stays within one file system).
-fn temp_path(path: &Path) -> Result<PathBuf> {
-    let name = path.file_name().ok_or_else(|| InferError::Io {
-        path: path.to_path_buf(),
-        message: "not a file path".into(),
-    })?;
-    let mut tmp = name.to_os_string();
-    tmp.push(".tmp");
-    Ok(path.with_file_name(tmp))
+    Ok(durable::check_writable(dir)?)
 }
 
 #[cfg(test)]
@@ -124,26 +94,5 @@ mod tests {
         assert_eq!((back[1].frame, back[1].id), (2, 4));
         assert_eq!(back[1].bbox, BBox::new(500.5, 1.0, 2.0, 3.0));
         assert!((back[1].score - 0.25).abs() < 1e-12);
-    }
-
-    #[test]
-    fn atomic_write_replaces_and_creates_folders() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("a").join("b").join("x.txt");
-        write_atomic(&path, b"old").unwrap();
-        write_atomic(&path, b"new").unwrap();
-        assert_eq!(std::fs::read(&path).unwrap(), b"new");
-        assert!(!dir.path().join("a").join("b").join("x.txt.tmp").exists());
-    }
-
-    #[test]
-    fn failed_write_names_the_file_and_leaves_nothing() {
-        let dir = tempfile::tempdir().unwrap();
-        // A folder where the file should go makes the rename fail.
-        let path = dir.path().join("taken");
-        std::fs::create_dir_all(path.join("inner")).unwrap();
-        let err = write_atomic(&path, b"x").unwrap_err();
-        assert!(err.to_string().contains("taken"), "{err}");
-        assert!(!dir.path().join("taken.tmp").exists());
     }
 }

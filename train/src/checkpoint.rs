@@ -13,13 +13,13 @@
 //! [`omnitrack_model::record_hash`]); loading refuses a file that differs from its hash, naming
 //! it. Checkpoints written before the hashes were recorded load unchecked.
 
-use crate::durable::{sync_dir, write_synced};
 use crate::schedule::Schedule;
 use crate::{Result, TrainError};
 use burn::module::{AutodiffModule, Module};
 use burn::optim::Optimizer;
 use burn::record::{FullPrecisionSettings, NamedMpkBytesRecorder, Record, Recorder};
 use burn::tensor::backend::AutodiffBackend;
+use omnitrack_data::durable::{sync_dir, write_synced};
 use omnitrack_model::record_hash::{RecordHashes, read_record_file};
 use omnitrack_model::record_layout::{decode_fitting_record, load_error_message};
 use serde::{Deserialize, Serialize};
@@ -155,7 +155,7 @@ fn write_state(dir: &Path, state: &TrainState, hashes: RecordHashes) -> Result<(
             error: e,
         })?;
     write_synced(&state_path, &json)?;
-    sync_dir(dir)
+    Ok(sync_dir(dir)?)
 }
 
 /// Swaps the finished temporary directory in as `name`, keeping the previous one as `prev`

@@ -10,7 +10,6 @@ pub mod checkpoint;
 pub mod config;
 pub mod criterion;
 pub mod data;
-mod durable;
 pub mod log;
 pub mod loss;
 pub mod matcher;

@@ -2,11 +2,12 @@
 //! Every row is flushed as it is written so a killed run loses at most the row in flight; on
 //! resume, rows past the resumed step are dropped so the log matches the checkpoint.
 
-use crate::durable::replace_file;
 use crate::{Result, TrainError};
 use std::fs::{File, OpenOptions};
 use std::io::Write;
 use std::path::{Path, PathBuf};
+
+use omnitrack_data::durable::write_atomic;
 
 /// Columns of the validation log, after `step`.
 pub const VALIDATION_COLUMNS: [&str; 5] = ["HOTA", "DetA", "AssA", "IDF1", "MOTA"];
@@ -101,7 +102,7 @@ impl CsvLog {
     /// Starts a new log at `path` (replacing any file there) with header `step,<columns>`.
     pub fn create(path: &Path, columns: &[&str]) -> Result<Self> {
         let columns: Vec<String> = columns.iter().map(|c| c.to_string()).collect();
-        replace_file(path, header_line(&columns).as_bytes())?;
+        write_atomic(path, header_line(&columns).as_bytes())?;
         Self::open_append(path, columns.len())
     }
 
@@ -120,7 +121,7 @@ impl CsvLog {
             return Err(csv_error(path, 1, &message));
         }
         table.rows.retain(|r| r.step <= step);
-        replace_file(path, table.to_csv().as_bytes())?;
+        write_atomic(path, table.to_csv().as_bytes())?;
         Self::open_append(path, columns.len())
     }
 
