@@ -13,28 +13,12 @@ use std::hint::black_box;
 use std::time::{Duration, Instant};
 
 use omnitrack_data::BBox;
+use omnitrack_data::rng::Rng;
 use omnitrack_infer::association::wrap_iou;
 use omnitrack_infer::{DecoderOutput, FrameOutputs, ManagerConfig, Mode, TrackletManager};
 
 const WIDTH: f64 = 3760.0;
 const WARM_UP: usize = 20;
-
-/// Deterministic uniform numbers in `[0, 1)` (64-bit LCG).
-struct Lcg(u64);
-
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64
-    }
-
-    fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.next()
-    }
-}
 
 /// A moving object: box and velocity.
 struct Object {
@@ -42,29 +26,29 @@ struct Object {
     vx: f64,
 }
 
-fn objects(n: usize, rng: &mut Lcg) -> Vec<Object> {
+fn objects(n: usize, rng: &mut Rng) -> Vec<Object> {
     (0..n)
         .map(|_| {
-            let (w, h) = (rng.range(20.0, 60.0), rng.range(60.0, 160.0));
+            let (w, h) = (rng.uniform(20.0, 60.0), rng.uniform(60.0, 160.0));
             Object {
-                bbox: BBox::new(rng.range(0.0, WIDTH), rng.range(100.0, 300.0), w, h),
-                vx: rng.range(-8.0, 8.0),
+                bbox: BBox::new(rng.uniform(0.0, WIDTH), rng.uniform(100.0, 300.0), w, h),
+                vx: rng.uniform(-8.0, 8.0),
             }
         })
         .collect()
 }
 
-fn jitter(b: &BBox, rng: &mut Lcg) -> BBox {
+fn jitter(b: &BBox, rng: &mut Rng) -> BBox {
     BBox::new(
-        b.x + rng.range(-2.0, 2.0),
-        b.y + rng.range(-2.0, 2.0),
+        b.x + rng.uniform(-2.0, 2.0),
+        b.y + rng.uniform(-2.0, 2.0),
         b.w,
         b.h,
     )
 }
 
 /// The scripted decoder outputs of the next frame.
-fn frame(m: &TrackletManager, objects: &mut [Object], rng: &mut Lcg) -> FrameOutputs {
+fn frame(m: &TrackletManager, objects: &mut [Object], rng: &mut Rng) -> FrameOutputs {
     for o in objects.iter_mut() {
         o.bbox = o.bbox.shifted(o.vx).wrapped(WIDTH);
     }
@@ -76,16 +60,16 @@ fn frame(m: &TrackletManager, objects: &mut [Object], rng: &mut Lcg) -> FrameOut
                 .iter()
                 .any(|o| wrap_iou(&o.bbox, &t.anchor, WIDTH) >= 0.3);
             let score = if on_target {
-                rng.range(0.3, 1.0)
+                rng.uniform(0.3, 1.0)
             } else {
-                rng.range(0.0, 0.2)
+                rng.uniform(0.0, 0.2)
             };
             DecoderOutput::new(jitter(&t.anchor, rng), score, Vec::new())
         })
         .collect();
     let candidates = objects
         .iter()
-        .map(|o| DecoderOutput::new(jitter(&o.bbox, rng), rng.range(0.05, 1.0), Vec::new()))
+        .map(|o| DecoderOutput::new(jitter(&o.bbox, rng), rng.uniform(0.05, 1.0), Vec::new()))
         .collect();
     FrameOutputs::new(tracks, candidates)
 }
@@ -95,7 +79,7 @@ fn measure(
     n: usize,
     frames: usize,
 ) -> Result<(Duration, Duration, f64), Box<dyn std::error::Error>> {
-    let mut rng = Lcg(n as u64);
+    let mut rng = Rng::new(n as u64);
     let mut objs = objects(n, &mut rng);
     let mut m = TrackletManager::new(ManagerConfig::default(), Mode::Tbd, WIDTH)?;
     let (mut times, mut outputs) = (Vec::with_capacity(frames), 0usize);

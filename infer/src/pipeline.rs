@@ -13,6 +13,7 @@ use image::RgbImage;
 use omnitrack_data::BBox;
 use omnitrack_data::dataset::Format;
 use omnitrack_data::format::mot::ResultRow;
+use omnitrack_data::rng::Rng;
 use omnitrack_data::sequence::{Annotation, Frame, Sequence};
 
 use crate::branch_controller::Mode;
@@ -198,7 +199,7 @@ pub struct GroundTruthModel {
     sequence: Option<usize>,
     frame: usize,
     width: f64,
-    seed: u64,
+    rng: Rng,
     follows: HashMap<u64, u64>,
 }
 
@@ -221,25 +222,15 @@ impl GroundTruthModel {
             sequence: None,
             frame: 0,
             width: 1.0,
-            seed: 0,
+            rng: Rng::new(0),
             follows: HashMap::new(),
         }
     }
 
-    /// Uniform in `[-1, 1)`, from a 64-bit linear congruential generator (Knuth's MMIX
-    /// constants) so that runs repeat exactly.
-    fn uniform(&mut self) -> f64 {
-        self.seed = self
-            .seed
-            .wrapping_mul(6_364_136_223_846_793_005)
-            .wrapping_add(1_442_695_040_888_963_407);
-        (self.seed >> 11) as f64 / (1u64 << 52) as f64 - 1.0
-    }
-
     fn output(&mut self, b: BBox) -> DecoderOutput {
         let (dx, dy) = (
-            self.jitter * b.w * self.uniform(),
-            self.jitter * b.h * self.uniform(),
+            self.jitter * b.w * self.rng.uniform(-1.0, 1.0),
+            self.jitter * b.h * self.rng.uniform(-1.0, 1.0),
         );
         DecoderOutput::new(BBox::new(b.x + dx, b.y + dy, b.w, b.h), 0.9, vec![0.0; 2])
     }
@@ -279,7 +270,7 @@ impl FrameModel for GroundTruthModel {
         self.frame = 0;
         self.width = f64::from(width);
         // Every sequence starts from the same seed, so a run repeats exactly.
-        self.seed = 0;
+        self.rng = Rng::new(0);
         self.follows.clear();
         Ok(())
     }

@@ -423,6 +423,7 @@ mod tests {
     use crate::decoder::DecoderOutput;
     use crate::ensemble::Preference;
     use crate::test_support::{W, out as obj};
+    use omnitrack_data::rng::Rng;
 
     fn emb(x: f64, score: f64, e: [f32; 2]) -> DecoderOutput {
         DecoderOutput {
@@ -957,19 +958,6 @@ mod tests {
         assert!(TrackletManager::new(ManagerConfig::default(), Mode::Auto, f64::NAN).is_err());
     }
 
-    /// A small deterministic generator (64-bit LCG, top bits) for the long runs.
-    struct Lcg(u64);
-
-    impl Lcg {
-        fn next(&mut self) -> f64 {
-            self.0 = self
-                .0
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (self.0 >> 11) as f64 / (1u64 << 53) as f64
-        }
-    }
-
     /// 10,000 frames of random outputs: each tracklet's object vanishes with probability 2 %
     /// per frame (its output then scores below 0.4); up to 6 random candidates per frame.
     /// Returns the largest tracklet count in the first and second halves, the largest history
@@ -981,13 +969,13 @@ mod tests {
             ..ManagerConfig::default()
         };
         let mut m = TrackletManager::new(config, mode, W).unwrap();
-        let mut rng = Lcg(7);
+        let mut rng = Rng::new(7);
         let mut gone: HashMap<u64, bool> = HashMap::new();
         let (mut first, mut second, mut history, mut capped) = (0, 0, 0, 0);
         for frame in 0..10_000 {
-            let random = |x: f64, score: f64, rng: &mut Lcg| {
-                let e = (0..4).map(|_| rng.next() as f32).collect();
-                DecoderOutput::new(BBox::new(x, 50.0 + 10.0 * rng.next(), 30.0, 80.0), score, e)
+            let random = |x: f64, score: f64, rng: &mut Rng| {
+                let e = (0..4).map(|_| rng.unit() as f32).collect();
+                DecoderOutput::new(BBox::new(x, 50.0 + 10.0 * rng.unit(), 30.0, 80.0), score, e)
             };
             let live: Vec<_> = m
                 .live_tracklets()
@@ -997,15 +985,15 @@ mod tests {
             let tracks = live
                 .iter()
                 .map(|&(id, x)| {
-                    let dead = *gone.entry(id).or_insert(false) || rng.next() < 0.02;
+                    let dead = *gone.entry(id).or_insert(false) || rng.unit() < 0.02;
                     gone.insert(id, dead);
-                    let score = if dead { 0.4 * rng.next() } else { rng.next() };
-                    random(x + 4.0 * (rng.next() - 0.5), score, &mut rng)
+                    let score = if dead { 0.4 * rng.unit() } else { rng.unit() };
+                    random(x + 4.0 * (rng.unit() - 0.5), score, &mut rng)
                 })
                 .collect();
-            let n = (rng.next() * 7.0) as usize;
+            let n = (rng.unit() * 7.0) as usize;
             let candidates = (0..n)
-                .map(|_| random(W * rng.next(), rng.next(), &mut rng))
+                .map(|_| random(W * rng.unit(), rng.unit(), &mut rng))
                 .collect();
             let r = m.step(FrameOutputs::new(tracks, candidates)).unwrap();
             let mut seen = ids(&r);

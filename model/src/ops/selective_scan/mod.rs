@@ -421,17 +421,11 @@ pub(crate) mod tests_support {
         ]
     }
 
-    /// Uniform values in `[lo, hi)` from a seeded xorshift, identical on every backend.
+    /// Uniform values in `[lo, hi)` from the workspace's seeded generator
+    /// ([`omnitrack_data::rng::Rng`]), identical on every backend.
     pub fn uniform(seed: u64, count: usize, lo: f64, hi: f64) -> Vec<f64> {
-        let mut x = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-        (0..count)
-            .map(|_| {
-                x ^= x << 13;
-                x ^= x >> 7;
-                x ^= x << 17;
-                lo + (hi - lo) * ((x >> 11) as f64 / (1u64 << 53) as f64)
-            })
-            .collect()
+        let mut rng = omnitrack_data::rng::Rng::new(seed);
+        (0..count).map(|_| rng.uniform(lo, hi)).collect()
     }
 
     /// `(B, K, D, N, L)` covering L = 1, N = 1, D = 1, odd sizes, batches and a long sequence.
