@@ -7,6 +7,7 @@
 pub mod clip;
 pub mod counting_alloc;
 pub mod dataset;
+pub mod draw;
 pub mod durable;
 pub mod error;
 pub mod format;

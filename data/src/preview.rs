@@ -3,12 +3,11 @@
 
 use std::path::Path;
 
-use font8x8::UnicodeFonts;
 use image::{Rgb, RgbImage};
 
 use crate::dataset::Warnings;
+use crate::draw::{GLYPH, draw_box, draw_text, id_colour, pixel_corners, write_png};
 use crate::error::{DataError, Result};
-use crate::rng::mix64;
 use crate::sequence::{Annotation, Sequence};
 
 /// Rows of background between stacked frames.
@@ -56,16 +55,19 @@ pub fn contact_sheet(
         for a in &frame.annotations {
             draw_annotation(&mut image, a);
         }
-        draw_text(
-            &mut image,
-            2,
-            2,
-            &format!("{} #{}", sequence.name, frame.number),
-            Rgb([255, 255, 255]),
-        );
+        let title = format!("{} #{}", sequence.name, frame.number);
+        draw_text(&mut image, 2, 2, &fit(&title, w), Rgb([255, 255, 255]));
         image::imageops::replace(&mut sheet, &image, 0, i64::from(k as u32 * (h + GAP)));
     }
     Ok((sheet, skipped))
+}
+
+/// The leading characters of a title that fit, with their shadow, in a frame `width` pixels
+/// wide from x = 2: the title labels the frame, so it is cut at the edge rather than wrapped
+/// round the seam as the boxes are.
+fn fit(title: &str, width: u32) -> String {
+    let glyphs = (i64::from(width) - 3) / GLYPH;
+    title.chars().take(glyphs.max(0) as usize).collect()
 }
 
 /// Writes a contact sheet of `count` evenly spread frames of `sequence` as PNG to `path`;
@@ -81,77 +83,18 @@ pub fn write_preview(
         &spread_frames(sequence.len(), count),
         skip_bad_frames,
     )?;
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
-    }
-    sheet
-        .save(path)
-        .map_err(|e| DataError::invalid(path, format!("cannot write PNG: {e}")))?;
+    write_png(path, &sheet)?;
     Ok(skipped)
 }
 
-/// A bright colour for identity `id`, the same in every frame.
-pub fn id_colour(id: u64) -> Rgb<u8> {
-    let h = mix64(id);
-    let c = |shift: u32| 80 + ((h >> shift) & 0xFF) as u8 % 176;
-    Rgb([c(0), c(8), c(16)])
-}
-
-/// Draws a box outline and its id. A box running past the right edge is drawn as two pieces,
-/// the second continuing from the left edge.
+/// Draws a box outline in its identity's colour and its id above it (below it when the box
+/// touches the top), wrapping around the 0/360° seam ([`crate::draw`]).
 pub fn draw_annotation(image: &mut RgbImage, a: &Annotation) {
     let colour = id_colour(a.id);
-    let w = i64::from(image.width());
-    let b = a.bbox;
-    let (x0, y0) = (b.x.round() as i64, b.y.round() as i64);
-    let (x1, y1) = (
-        (b.right().round() as i64 - 1).max(x0),
-        (b.bottom().round() as i64 - 1).max(y0),
-    );
-    for shift in [0, -w] {
-        if x1 + shift >= 0 && x0 + shift < w {
-            draw_rect(image, x0 + shift, y0, x1 + shift, y1, colour);
-        }
-    }
+    draw_box(image, &a.bbox, 1, colour);
+    let ((x0, y0), (_, y1)) = pixel_corners(&a.bbox);
     let ty = if y0 >= 10 { y0 - 9 } else { y1 + 2 };
-    draw_text(image, x0.clamp(0, w - 1), ty, &a.id.to_string(), colour);
-}
-
-/// Rectangle outline, clipped to the image (x may run off either side).
-fn draw_rect(image: &mut RgbImage, x0: i64, y0: i64, x1: i64, y1: i64, colour: Rgb<u8>) {
-    for x in x0..=x1 {
-        put(image, x, y0, colour);
-        put(image, x, y1, colour);
-    }
-    for y in y0..=y1 {
-        put(image, x0, y, colour);
-        put(image, x1, y, colour);
-    }
-}
-
-fn put(image: &mut RgbImage, x: i64, y: i64, colour: Rgb<u8>) {
-    if x >= 0 && y >= 0 && x < i64::from(image.width()) && y < i64::from(image.height()) {
-        image.put_pixel(x as u32, y as u32, colour);
-    }
-}
-
-/// Writes `text` with the 8×8 bitmap font, top-left at `(x, y)`, with a dark shadow so it reads
-/// on any background.
-pub fn draw_text(image: &mut RgbImage, x: i64, y: i64, text: &str, colour: Rgb<u8>) {
-    for (k, ch) in text.chars().enumerate() {
-        let Some(glyph) = font8x8::BASIC_FONTS.get(ch) else {
-            continue;
-        };
-        let gx = x + 8 * k as i64;
-        for (row, bits) in glyph.iter().enumerate() {
-            for col in 0..8 {
-                if bits & (1 << col) != 0 {
-                    put(image, gx + col + 1, y + row as i64 + 1, Rgb([0, 0, 0]));
-                    put(image, gx + col, y + row as i64, colour);
-                }
-            }
-        }
-    }
+    draw_text(image, x0, ty, &a.id.to_string(), colour);
 }
 
 #[cfg(test)]
@@ -183,6 +126,13 @@ mod tests {
         assert_eq!(*img.get_pixel(5, 29), c, "left piece bottom edge");
         assert_eq!(*img.get_pixel(9, 20), c, "left piece right edge");
         assert_ne!(*img.get_pixel(50, 29), c);
+    }
+
+    #[test]
+    fn titles_are_cut_at_the_frame_edge() {
+        assert_eq!(fit("synth-test-0000 #5", 128), "synth-test-0000");
+        assert_eq!(fit("s #1", 128), "s #1");
+        assert_eq!(fit("s #1", 2), "");
     }
 
     #[test]

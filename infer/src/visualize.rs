@@ -4,26 +4,19 @@
 //! 0/360° seam, so a box crossing it is drawn on both sides. Frames are written as
 //! `<out>/vis/<seq>/<frame:06>.png`.
 
-use std::io::Cursor;
 use std::path::{Path, PathBuf};
 
-use font8x8::UnicodeFonts;
-use image::{ImageFormat, Rgb, RgbImage};
+use image::RgbImage;
 use omnitrack_data::BBox;
-use omnitrack_data::durable::write_atomic;
-use omnitrack_data::preview::id_colour;
+use omnitrack_data::draw::{GLYPH, draw_box, draw_label, fill_disc, id_colour, pixel_corners};
 
-use crate::error::{InferError, Result};
+use crate::error::Result;
 use crate::pipeline::FrameEvent;
 use crate::tracklet::Tracklet;
 use crate::tracklet_manager::OutputTrack;
 
-/// Glyph size of the bitmap font, in pixels at scale 1.
-const GLYPH: i64 = 8;
 /// Image height from which labels are drawn at twice the size.
 const LARGE_HEIGHT: u32 = 360;
-/// Colour of the glyphs on the label plate.
-const INK: Rgb<u8> = Rgb([0, 0, 0]);
 
 /// How tracks are drawn.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -86,42 +79,11 @@ pub fn draw_track(image: &mut RgbImage, track: &OutputTrack, trail: &[BBox], sty
             colour,
         );
     }
-    let b = track.bbox;
-    let (x0, y0) = (b.x.round() as i64, b.y.round() as i64);
-    let (x1, y1) = (
-        (b.right().round() as i64 - 1).max(x0),
-        (b.bottom().round() as i64 - 1).max(y0),
-    );
-    for t in 0..style.thickness {
-        outline(image, (x0 + t, y0 + t), (x1 - t, y1 - t), colour);
-    }
+    draw_box(image, &track.bbox, style.thickness, colour);
+    let ((x0, y0), _) = pixel_corners(&track.bbox);
     let plate_h = GLYPH * style.scale + 2;
     let ly = if y0 >= plate_h { y0 - plate_h } else { y0 };
     draw_label(image, x0, ly, &track.id.to_string(), colour, style.scale);
-}
-
-/// Writes `text` in dark glyphs on a plate of `colour`, top-left at `(x, y)`, each font pixel
-/// `scale × scale` image pixels.
-pub fn draw_label(image: &mut RgbImage, x: i64, y: i64, text: &str, colour: Rgb<u8>, scale: i64) {
-    let chars = text.chars().count() as i64;
-    fill_rect(
-        image,
-        (x, y),
-        (x + chars * GLYPH * scale + 1, y + GLYPH * scale + 1),
-        colour,
-    );
-    for (k, ch) in text.chars().enumerate() {
-        let Some(glyph) = font8x8::BASIC_FONTS.get(ch) else {
-            continue;
-        };
-        let gx = x + 1 + k as i64 * GLYPH * scale;
-        for (row, bits) in (0i64..).zip(glyph) {
-            for col in (0..GLYPH).filter(|c| bits & (1 << c) != 0) {
-                let (px, py) = (gx + col * scale, y + 1 + row * scale);
-                fill_rect(image, (px, py), (px + scale - 1, py + scale - 1), INK);
-            }
-        }
-    }
 }
 
 /// The folder under `out_dir` that receives the drawn frames, one sub-folder per sequence.
@@ -136,18 +98,6 @@ pub fn frame_path(out_dir: &Path, sequence: &str, number: u32) -> PathBuf {
         .join(format!("{number:06}.png"))
 }
 
-/// Encodes `image` as PNG and writes it atomically to `path`.
-pub fn write_png(path: &Path, image: &RgbImage) -> Result<()> {
-    let mut bytes = Cursor::new(Vec::new());
-    image
-        .write_to(&mut bytes, ImageFormat::Png)
-        .map_err(|e| InferError::Io {
-            path: path.to_path_buf(),
-            message: format!("cannot encode PNG: {e}"),
-        })?;
-    Ok(write_atomic(path, bytes.get_ref())?)
-}
-
 /// Draws the tracks of one pipeline frame and writes it under `out_dir`; returns the path, or
 /// `None` for a frame whose image could not be read (there is nothing to draw on).
 pub fn write_event(out_dir: &Path, event: &FrameEvent<'_>) -> Result<Option<PathBuf>> {
@@ -157,52 +107,16 @@ pub fn write_event(out_dir: &Path, event: &FrameEvent<'_>) -> Result<Option<Path
     let style = Style::for_height(image.height());
     let canvas = render_frame(image, &event.result.tracks, event.tracklets, &style);
     let path = frame_path(out_dir, &event.sequence.name, event.frame.number);
-    write_png(&path, &canvas)?;
+    omnitrack_data::draw::write_png(&path, &canvas)?;
     Ok(Some(path))
-}
-
-/// Rectangle outline between corners `a` and `b` (inclusive).
-fn outline(image: &mut RgbImage, a: (i64, i64), b: (i64, i64), colour: Rgb<u8>) {
-    for x in a.0..=b.0 {
-        put(image, x, a.1, colour);
-        put(image, x, b.1, colour);
-    }
-    for y in a.1..=b.1 {
-        put(image, a.0, y, colour);
-        put(image, b.0, y, colour);
-    }
-}
-
-/// Filled rectangle between corners `a` and `b` (inclusive).
-fn fill_rect(image: &mut RgbImage, a: (i64, i64), b: (i64, i64), colour: Rgb<u8>) {
-    for y in a.1..=b.1 {
-        for x in a.0..=b.0 {
-            put(image, x, y, colour);
-        }
-    }
-}
-
-/// Filled disc of radius `r` centred at `(cx, cy)`.
-fn fill_disc(image: &mut RgbImage, cx: i64, cy: i64, r: i64, colour: Rgb<u8>) {
-    for dy in -r..=r {
-        for dx in (-r..=r).filter(|dx| dx * dx + dy * dy <= r * r) {
-            put(image, cx + dx, cy + dy, colour);
-        }
-    }
-}
-
-/// Sets one pixel: x wraps around the panorama (so shapes crossing the seam appear on both
-/// sides), y outside the image is clipped.
-fn put(image: &mut RgbImage, x: i64, y: i64, colour: Rgb<u8>) {
-    let (w, h) = (i64::from(image.width()), i64::from(image.height()));
-    if w > 0 && (0..h).contains(&y) {
-        image.put_pixel(x.rem_euclid(w) as u32, y as u32, colour);
-    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use font8x8::UnicodeFonts;
+    use image::Rgb;
+    use omnitrack_data::draw::{INK, write_png};
 
     fn track(id: u64, bbox: BBox) -> OutputTrack {
         OutputTrack {
@@ -258,23 +172,6 @@ mod tests {
             .sum();
         assert_eq!(ink as u32, glyph_bits);
         assert_eq!(ink + fill, plate.len());
-    }
-
-    #[test]
-    fn scale_two_doubles_the_glyphs() {
-        let grey = Rgb([128, 128, 128]);
-        let mut one = RgbImage::from_pixel(100, 40, grey);
-        let mut two = one.clone();
-        let red = Rgb([255, 0, 0]);
-        draw_label(&mut one, 0, 0, "42", red, 1);
-        draw_label(&mut two, 0, 0, "42", red, 2);
-        let ink = |img: &RgbImage| img.pixels().filter(|p| **p == INK).count();
-        assert!(ink(&one) > 0);
-        assert_eq!(ink(&two), 4 * ink(&one));
-        // The plate grows with the glyphs: 2 glyphs plus a 1-pixel margin on each side.
-        let covered = |img: &RgbImage| img.pixels().filter(|p| **p != grey).count();
-        assert_eq!(covered(&one), 18 * 10);
-        assert_eq!(covered(&two), 34 * 18);
     }
 
     #[test]
