@@ -7,10 +7,11 @@
 pub mod clip;
 pub mod counting_alloc;
 pub mod dataset;
+pub mod draw;
+pub mod durable;
 pub mod error;
+pub mod format;
 pub mod geometry;
-pub mod jrdb;
-pub mod mot;
 pub mod preview;
 pub mod rng;
 pub mod sequence;
