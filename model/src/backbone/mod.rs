@@ -2,9 +2,13 @@
 //! torchvision ImageNet weights.
 
 pub mod batch_stats;
+pub mod block;
+pub mod norm;
 pub mod precise_stats;
 pub mod resnet;
 pub mod torchvision;
 
-pub use resnet::{BatchNormMode, ResNet, ResNetConfig, ResNetDepth, ResNetError, ResNetFeatures};
+pub use block::BlockKind;
+pub use norm::BatchNormMode;
+pub use resnet::{ResNet, ResNetConfig, ResNetDepth, ResNetError, ResNetFeatures};
 pub use torchvision::{TorchvisionLoad, WeightsError};

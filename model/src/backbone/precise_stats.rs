@@ -13,7 +13,8 @@
 use burn::prelude::*;
 use burn::tensor::backend::AutodiffBackend;
 
-use super::resnet::{BatchNormMode, ResNet};
+use super::norm::BatchNormMode;
+use super::resnet::ResNet;
 
 /// Replaces every BatchNorm's running mean and variance of `net` by their averages over
 /// `frames`, and returns how many frames were used. Only a network in

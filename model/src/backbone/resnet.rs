@@ -1,18 +1,19 @@
 //! ResNet-18/34/50 (He et al., "Deep Residual Learning for Image Recognition", CVPR 2016) in the
 //! torchvision layout (v1.5: the stride of a bottleneck sits on its 3×3 convolution), returning the
-//! feature maps S3, S4, S5 of strides 8, 16 and 32.
+//! feature maps S3, S4, S5 of strides 8, 16 and 32. The residual blocks are in
+//! [`super::block`], the BatchNorm modes in [`super::norm`].
 //!
 //! Field names follow torchvision (`conv1`, `bn1`, `layer1.0.conv1`, …) so that ImageNet weights map
 //! onto the module with few renames (see [`crate::backbone::torchvision`]).
 
-use burn::module::{Initializer, Param, RunningState};
-use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::conv::Conv2d;
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
 use burn::prelude::*;
 use burn::tensor::activation::relu;
 
-use super::batch_stats::{batch_norm_train, channel_affine};
+use super::block::{BlockKind, ResidualBlock, conv};
+use super::norm::{BatchNormMode, conv_norm, fold};
 
 /// Errors building a ResNet from its configuration.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
@@ -42,31 +43,18 @@ impl ResNetDepth {
         }
     }
 
-    /// Output channels of a block relative to its inner width (1 for basic, 4 for bottleneck).
-    pub fn expansion(self) -> usize {
+    /// The residual block of every stage.
+    pub fn block(self) -> BlockKind {
         match self {
-            Self::R18 | Self::R34 => 1,
-            Self::R50 => 4,
+            Self::R18 | Self::R34 => BlockKind::Basic,
+            Self::R50 => BlockKind::Bottleneck,
         }
     }
-}
 
-/// How the BatchNorm layers normalise.
-#[derive(Config, Debug, Copy, PartialEq, Eq)]
-pub enum BatchNormMode {
-    /// Burn's behaviour: batch statistics (and running-average updates) when autodiff is on,
-    /// running statistics otherwise.
-    Batch,
-    /// Always the stored running statistics, never updated; γ and β stay trainable. For batch-1
-    /// training on pretrained weights, where batch statistics of one image are too noisy.
-    FrozenStats,
-    /// The running statistics and γ, β all fixed, as DETR-family trainers freeze the BatchNorm
-    /// of an ImageNet backbone: batch-1 statistics are too noisy to learn from, and the
-    /// pretrained affine map is kept with them. No gradient reaches γ or β.
-    Frozen,
-    /// Already folded into the convolutions by [`ResNet::fold_batchnorm`]: the norms are
-    /// skipped. For inference only.
-    Folded,
+    /// Output channels of a block relative to its inner width (1 for basic, 4 for bottleneck).
+    pub fn expansion(self) -> usize {
+        self.block().expansion()
+    }
 }
 
 /// Configuration of a [`ResNet`].
@@ -105,7 +93,7 @@ impl ResNetConfig {
             let layer: Vec<ResidualBlock<B>> = (0..blocks[i])
                 .map(|b| {
                     let block = ResidualBlock::new(
-                        self.depth,
+                        self.depth.block(),
                         in_c,
                         planes,
                         if b == 0 { stride } else { 1 },
@@ -238,205 +226,12 @@ impl<B: Backend> ResNet<B> {
     }
 }
 
-/// One residual block: a basic block (two 3×3 convolutions) when `conv3` is absent, a bottleneck
-/// (1×1, 3×3 with the stride, 1×1) when present.
-#[derive(Module, Debug)]
-pub struct ResidualBlock<B: Backend> {
-    pub(crate) conv1: Conv2d<B>,
-    pub(crate) bn1: BatchNorm<B>,
-    pub(crate) conv2: Conv2d<B>,
-    pub(crate) bn2: BatchNorm<B>,
-    pub(crate) conv3: Option<Conv2d<B>>,
-    pub(crate) bn3: Option<BatchNorm<B>>,
-    pub(crate) downsample: Option<Downsample<B>>,
-}
-
-impl<B: Backend> ResidualBlock<B> {
-    fn new(
-        depth: ResNetDepth,
-        in_c: usize,
-        planes: usize,
-        stride: usize,
-        device: &B::Device,
-    ) -> Self {
-        let out_c = planes * depth.expansion();
-        let downsample = (stride != 1 || in_c != out_c).then(|| Downsample {
-            conv: conv(in_c, out_c, 1, stride, device),
-            bn: BatchNormConfig::new(out_c).init(device),
-        });
-        let bn = |c: usize| BatchNormConfig::new(c).init(device);
-        match depth {
-            ResNetDepth::R18 | ResNetDepth::R34 => Self {
-                conv1: conv(in_c, planes, 3, stride, device),
-                bn1: bn(planes),
-                conv2: conv(planes, planes, 3, 1, device),
-                bn2: bn(planes),
-                conv3: None,
-                bn3: None,
-                downsample,
-            },
-            ResNetDepth::R50 => Self {
-                conv1: conv(in_c, planes, 1, 1, device),
-                bn1: bn(planes),
-                conv2: conv(planes, planes, 3, stride, device),
-                bn2: bn(planes),
-                conv3: Some(conv(planes, out_c, 1, 1, device)),
-                bn3: Some(bn(out_c)),
-                downsample,
-            },
-        }
-    }
-
-    fn out_channels(&self) -> usize {
-        self.conv3.as_ref().unwrap_or(&self.conv2).weight.dims()[0]
-    }
-
-    fn norms_mut(&mut self) -> impl Iterator<Item = &mut BatchNorm<B>> {
-        [
-            Some(&mut self.bn1),
-            Some(&mut self.bn2),
-            self.bn3.as_mut(),
-            self.downsample.as_mut().map(|d| &mut d.bn),
-        ]
-        .into_iter()
-        .flatten()
-    }
-
-    fn fold_batchnorm(&mut self) {
-        fold(&mut self.conv1, &mut self.bn1);
-        fold(&mut self.conv2, &mut self.bn2);
-        if let (Some(c), Some(b)) = (self.conv3.as_mut(), self.bn3.as_mut()) {
-            fold(c, b);
-        }
-        if let Some(d) = self.downsample.as_mut() {
-            fold(&mut d.conv, &mut d.bn);
-        }
-    }
-
-    fn forward(&self, x: Tensor<B, 4>, mode: BatchNormMode) -> Tensor<B, 4> {
-        let identity = match &self.downsample {
-            Some(d) => conv_norm(&d.conv, &d.bn, x.clone(), mode),
-            None => x.clone(),
-        };
-        let y = relu(conv_norm(&self.conv1, &self.bn1, x, mode));
-        let y = conv_norm(&self.conv2, &self.bn2, y, mode);
-        let y = match (&self.conv3, &self.bn3) {
-            (Some(c), Some(b)) => conv_norm(c, b, relu(y), mode),
-            _ => y,
-        };
-        relu(y + identity)
-    }
-}
-
-/// The projection shortcut (1×1 convolution with the block's stride, then BatchNorm); torchvision
-/// names it `downsample.0` / `downsample.1`.
-#[derive(Module, Debug)]
-pub struct Downsample<B: Backend> {
-    pub(crate) conv: Conv2d<B>,
-    pub(crate) bn: BatchNorm<B>,
-}
-
-/// A bias-free k×k convolution with "same"-style padding `k / 2`, initialised as torchvision does.
-fn conv<B: Backend>(
-    in_c: usize,
-    out_c: usize,
-    k: usize,
-    stride: usize,
-    device: &B::Device,
-) -> Conv2d<B> {
-    let p = k / 2;
-    Conv2dConfig::new([in_c, out_c], [k, k])
-        .with_stride([stride, stride])
-        .with_padding(PaddingConfig2d::Explicit(p, p, p, p))
-        .with_bias(false)
-        .with_initializer(Initializer::KaimingNormal {
-            gain: 2f64.sqrt(),
-            fan_out_only: true,
-        })
-        .init(device)
-}
-
-/// A convolution and the BatchNorm after it. Without autodiff (inference) the BatchNorm uses
-/// its running statistics in either mode, so it is folded into the convolution's kernel and
-/// bias: one convolution instead of a convolution and four broadcast element-wise passes over
-/// its output, which took about a quarter of a small-preset inference frame on Flex.
-fn conv_norm<B: Backend>(
-    conv: &Conv2d<B>,
-    bn: &BatchNorm<B>,
-    x: Tensor<B, 4>,
-    mode: BatchNormMode,
-) -> Tensor<B, 4> {
-    if mode == BatchNormMode::Folded {
-        conv.forward(x)
-    } else if B::ad_enabled(&x.device()) {
-        norm(bn, conv.forward(x), mode)
-    } else {
-        folded(conv, bn).forward(x)
-    }
-}
-
-/// `conv` with `bn`'s running-statistics affine map folded into its kernel and bias.
-fn folded<B: Backend>(conv: &Conv2d<B>, bn: &BatchNorm<B>) -> Conv2d<B> {
-    let (scale, shift) = running_affine(bn, &conv.weight.device());
-    let c = scale.dims()[0];
-    let bias = match &conv.bias {
-        Some(b) => b.val() * scale.clone() + shift,
-        None => shift,
-    };
-    Conv2d {
-        weight: Param::from_tensor(conv.weight.val() * scale.reshape([c, 1, 1, 1])),
-        bias: Some(Param::from_tensor(bias)),
-        ..conv.clone()
-    }
-}
-
-/// Folds `bn` into `conv` in place and resets `bn` to the identity (γ 1, β 0, mean 0, and a
-/// variance that makes `var + ε` exactly 1).
-fn fold<B: Backend>(conv: &mut Conv2d<B>, bn: &mut BatchNorm<B>) {
-    *conv = folded(conv, bn);
-    let device = conv.weight.device();
-    let c = bn.gamma.dims()[0];
-    bn.gamma = Param::from_tensor(Tensor::ones([c], &device));
-    bn.beta = Param::from_tensor(Tensor::zeros([c], &device));
-    bn.running_mean = RunningState::new(Tensor::zeros([c], &device));
-    bn.running_var = RunningState::new(Tensor::full([c], 1.0 - bn.epsilon, &device));
-}
-
-/// BatchNorm in the given mode under autodiff (training); `FrozenStats` and `Frozen` apply the
-/// running statistics as a per-channel affine map so no statistics are computed or updated.
-fn norm<B: Backend>(bn: &BatchNorm<B>, x: Tensor<B, 4>, mode: BatchNormMode) -> Tensor<B, 4> {
-    match mode {
-        BatchNormMode::Batch => batch_norm_train(bn, x),
-        BatchNormMode::Folded => x,
-        BatchNormMode::FrozenStats => {
-            let (scale, shift) = running_affine(bn, &x.device());
-            channel_affine(x, scale, shift)
-        }
-        BatchNormMode::Frozen => {
-            let (scale, shift) = running_affine(bn, &x.device());
-            channel_affine(x, scale.detach(), shift.detach())
-        }
-    }
-}
-
-/// The per-channel `(scale, shift)` that BatchNorm with its running statistics applies.
-fn running_affine<B: Backend>(
-    bn: &BatchNorm<B>,
-    device: &B::Device,
-) -> (Tensor<B, 1>, Tensor<B, 1>) {
-    let mean = bn.running_mean.value().to_device(device);
-    let var = bn.running_var.value().to_device(device);
-    let scale = bn.gamma.val() / (var + bn.epsilon).sqrt();
-    let shift = bn.beta.val() - mean * scale.clone();
-    (scale, shift)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::testing::{TestAutodiff, assert_every_param_has_grad, copy_weights};
-    use burn::backend::{Autodiff, Flex, NdArray};
-    use burn::module::AutodiffModule;
+    use burn::backend::{Flex, NdArray};
+    use burn::module::{AutodiffModule, Param, RunningState};
     use burn::tensor::{Distribution, Tolerance};
     use burn_store::ModuleSnapshot;
 
@@ -512,27 +307,6 @@ mod tests {
             .sum();
         assert_eq!(norm_channels, 26_560);
         assert_eq!(net.num_params(), 25_557_032 - 2_049_000 + 2 * norm_channels);
-    }
-
-    #[test]
-    fn frozen_stats_use_running_statistics() {
-        let device = Default::default();
-        let mut bn = BatchNormConfig::new(2).init::<Autodiff<Nd>>(&device);
-        bn.running_mean = RunningState::new(Tensor::from_floats([1.0, -2.0], &device));
-        bn.running_var = RunningState::new(Tensor::from_floats([4.0, 0.25], &device));
-        let x = Tensor::<Autodiff<Nd>, 4>::from_floats([[[[3.0]], [[-1.0]]]], &device);
-        let y = norm(&bn, x, BatchNormMode::FrozenStats);
-        let eps = 1e-5f32;
-        let expected = [2.0 / (4.0 + eps).sqrt(), 1.0 / (0.25 + eps).sqrt()];
-        y.into_data().assert_approx_eq::<f32>(
-            &TensorData::new(expected.to_vec(), [1, 2, 1, 1]),
-            Tolerance::default(),
-        );
-        // No statistics were folded into the running averages.
-        bn.running_mean
-            .value()
-            .into_data()
-            .assert_eq(&TensorData::from([1.0f32, -2.0]), false);
     }
 
     #[test]

@@ -318,15 +318,9 @@ mod tests {
             ds.bn.running_var.value().into_data(),
             "layer1.0.downsample.1.running_var",
         );
-        let last = &net.layer4[2];
-        assert_same(
-            last.conv3.as_ref().unwrap().weight.val().into_data(),
-            "layer4.2.conv3.weight",
-        );
-        assert_same(
-            last.bn3.as_ref().unwrap().beta.val().into_data(),
-            "layer4.2.bn3.bias",
-        );
+        let (conv3, bn3) = net.layer4[2].expand_stage().unwrap();
+        assert_same(conv3.weight.val().into_data(), "layer4.2.conv3.weight");
+        assert_same(bn3.beta.val().into_data(), "layer4.2.bn3.bias");
         assert_same(
             net.layer3[5].bn2.running_mean.value().into_data(),
             "layer3.5.bn2.running_mean",
