@@ -7,25 +7,17 @@ use burn::module::Initializer;
 use burn::nn::attention::{MhaInput, MultiHeadAttention, MultiHeadAttentionConfig};
 use burn::nn::{LayerNorm, LayerNormConfig, Linear};
 use burn::prelude::*;
-use burn::tensor::activation::sigmoid;
 
 use super::deformable_attention::{
     MultiScaleDeformableAttention, MultiScaleDeformableAttentionConfig, Reference,
 };
 use super::encoder::EncoderMemory;
-use super::heads::{FeedForward, FeedForwardConfig};
+use super::ffn::{FeedForward, FeedForwardConfig};
+use super::heads::{LayerPrediction, init_box_heads, init_class_heads, predict};
 use super::position::sine_box_embedding;
 use super::{TransformerError, check_shape};
-use crate::boxes::inverse_sigmoid;
-use crate::mlp::{Mlp, MlpConfig, prior_linear};
+use crate::mlp::{Mlp, MlpConfig};
 use crate::ops::bilinear_sampling::BilinearSamplingBackend;
-
-/// Prior probability of the class heads' initial bias (focal-loss initialisation, Lin et al.
-/// 2017): `b = −ln((1 − π)/π)`.
-const CLASS_PRIOR: f64 = 0.01;
-
-/// Clamp of the inverse sigmoid of the reference boxes, keeping `logit(0)` and `logit(1)` finite.
-const LOGIT_EPS: f64 = 1e-5;
 
 /// Score written into blocked self-attention entries. Finite, and every row keeps its diagonal,
 /// so no softmax row is ever all blocked.
@@ -69,16 +61,11 @@ impl DeformableDecoderConfig {
         let layers = (0..self.layers)
             .map(|_| self.init_layer(device))
             .collect::<Result<_, _>>()?;
-        let box_head = MlpConfig::new(d, d, 4).with_layers(3).with_zero_last(true);
-        let per_layer = 0..self.layers;
         Ok(DeformableDecoder {
             layers,
             query_pos: MlpConfig::new(2 * d, d, d).with_layers(2).init(device),
-            class_heads: per_layer
-                .clone()
-                .map(|_| prior_linear(d, self.num_classes, CLASS_PRIOR, device))
-                .collect(),
-            box_heads: per_layer.map(|_| box_head.init(device)).collect(),
+            class_heads: init_class_heads(self.layers, d, self.num_classes, device),
+            box_heads: init_box_heads(self.layers, d, device),
             d_model: d,
         })
     }
@@ -149,15 +136,6 @@ impl<B: BilinearSamplingBackend> DecoderLayer<B> {
     }
 }
 
-/// The predictions of one decoder layer.
-#[derive(Debug, Clone)]
-pub struct LayerPrediction<B: Backend> {
-    /// Class logits, `[B, Q, C]`.
-    pub logits: Tensor<B, 3>,
-    /// Refined boxes, normalised `(cx, cy, w, h)` in (0, 1), `[B, Q, 4]`.
-    pub boxes: Tensor<B, 3>,
-}
-
 /// The decoder output.
 #[derive(Debug, Clone)]
 pub struct DecoderOutput<B: Backend> {
@@ -173,6 +151,7 @@ pub struct DeformableDecoder<B: Backend> {
     layers: Vec<DecoderLayer<B>>,
     /// 2d → d → d on the sine embedding of the current reference box.
     query_pos: Mlp<B>,
+    /// The per-layer prediction heads ([`super::heads`]), fields here for the record's keys.
     class_heads: Vec<Linear<B>>,
     box_heads: Vec<Mlp<B>>,
     d_model: usize,
@@ -216,12 +195,14 @@ impl<B: BilinearSamplingBackend> DeformableDecoder<B> {
                 .query_pos
                 .forward(sine_box_embedding(reference.clone(), d)?);
             x = layer.forward(x, pos, reference.clone(), memory, blocked.clone())?;
-            let boxes = sigmoid(
-                self.box_heads[i].forward(x.clone()) + inverse_sigmoid(reference, LOGIT_EPS),
+            let prediction = predict(
+                &self.class_heads[i],
+                &self.box_heads[i],
+                x.clone(),
+                reference,
             );
-            reference = boxes.clone().detach();
-            let logits = self.class_heads[i].forward(x.clone());
-            layers.push(LayerPrediction { logits, boxes });
+            reference = prediction.boxes.clone().detach();
+            layers.push(prediction);
         }
         Ok(DecoderOutput { layers, hidden: x })
     }

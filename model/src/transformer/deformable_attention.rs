@@ -5,11 +5,10 @@
 use std::f64::consts::PI;
 
 use burn::module::{Initializer, Param};
-use burn::nn::Linear;
+use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
 use burn::tensor::activation::softmax;
 
-use super::heads::xavier_linear;
 use super::sampling::{LevelShapes, sample_levels};
 use super::{TransformerError, check_attention_sizes, check_shape};
 use crate::ops::bilinear_sampling::BilinearSamplingBackend;
@@ -206,6 +205,20 @@ impl<B: BilinearSamplingBackend> MultiScaleDeformableAttention<B> {
             }
         }
     }
+}
+
+/// A Linear layer with Xavier-uniform weights and a zero bias (the initialisation of the
+/// deformable-attention projections in Deformable DETR).
+fn xavier_linear<B: Backend>(
+    d_in: usize,
+    d_out: usize,
+    device: &B::Device,
+) -> Linear<B> {
+    let mut linear = LinearConfig::new(d_in, d_out)
+        .with_initializer(Initializer::XavierUniform { gain: 1.0 })
+        .init(device);
+    linear.bias = Some(Initializer::Zeros.init([d_out], device));
+    linear
 }
 
 #[cfg(test)]

@@ -9,7 +9,7 @@ use burn::prelude::*;
 use super::deformable_attention::{
     MultiScaleDeformableAttention, MultiScaleDeformableAttentionConfig, Reference,
 };
-use super::heads::{FeedForward, FeedForwardConfig};
+use super::ffn::{FeedForward, FeedForwardConfig};
 use super::position::{pixel_centres, sine_position_map};
 use super::sampling::LevelShapes;
 use super::{TransformerError, check_shape};

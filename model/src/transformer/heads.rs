@@ -1,87 +1,71 @@
-//! Building blocks shared by the encoder and decoder layers: Xavier-initialised projections and
-//! the post-norm feed-forward sub-layer.
+//! The decoder's prediction heads: after every layer, a class head (one logit per class) and a
+//! box head that refines the layer's reference box (iterative box refinement, Deformable DETR,
+//! Zhu et al. 2021, Sec. 4.1 and App. A.4).
+//!
+//! The heads stay fields of [`DeformableDecoder`](super::DeformableDecoder) (`class_heads`,
+//! `box_heads`, one of each per layer) rather than one module of their own: a record's keys are
+//! the field names, so grouping them would rename their tensors in every saved network. This
+//! file builds them and applies them.
 
-use burn::module::Initializer;
-use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
+use burn::nn::Linear;
 use burn::prelude::*;
-use burn::tensor::activation::relu;
+use burn::tensor::activation::sigmoid;
 
-/// A Linear layer with Xavier-uniform weights and a zero bias (the initialisation of the
-/// deformable-attention and query-position projections in Deformable DETR).
-pub(crate) fn xavier_linear<B: Backend>(
-    d_in: usize,
-    d_out: usize,
+use crate::boxes::inverse_sigmoid;
+use crate::mlp::{Mlp, MlpConfig, prior_linear};
+
+/// Prior probability of the class heads' initial bias (focal-loss initialisation, Lin et al.
+/// 2017): `b = −ln((1 − π)/π)`.
+const CLASS_PRIOR: f64 = 0.01;
+
+/// Clamp of the inverse sigmoid of the reference boxes, keeping `logit(0)` and `logit(1)` finite.
+const LOGIT_EPS: f64 = 1e-5;
+
+/// The predictions of one decoder layer.
+#[derive(Debug, Clone)]
+pub struct LayerPrediction<B: Backend> {
+    /// Class logits, `[B, Q, C]`.
+    pub logits: Tensor<B, 3>,
+    /// Refined boxes, normalised `(cx, cy, w, h)` in (0, 1), `[B, Q, 4]`.
+    pub boxes: Tensor<B, 3>,
+}
+
+/// One class head per layer, `d → num_classes`, with biases at the 1 % prior.
+pub(super) fn init_class_heads<B: Backend>(
+    layers: usize,
+    d: usize,
+    num_classes: usize,
     device: &B::Device,
-) -> Linear<B> {
-    let mut linear = LinearConfig::new(d_in, d_out)
-        .with_initializer(Initializer::XavierUniform { gain: 1.0 })
-        .init(device);
-    linear.bias = Some(Initializer::Zeros.init([d_out], device));
-    linear
+) -> Vec<Linear<B>> {
+    (0..layers)
+        .map(|_| prior_linear(d, num_classes, CLASS_PRIOR, device))
+        .collect()
 }
 
-/// Configuration of a [`FeedForward`] sub-layer.
-#[derive(Config, Debug)]
-pub struct FeedForwardConfig {
-    /// Embedding width d.
-    pub d_model: usize,
-    /// Hidden width of the two-layer ReLU network.
-    pub ffn_dim: usize,
+/// One box head per layer, the MLP d-d-d-4 whose last layer is zero, so that each layer starts
+/// by keeping its reference box.
+pub(super) fn init_box_heads<B: Backend>(
+    layers: usize,
+    d: usize,
+    device: &B::Device,
+) -> Vec<Mlp<B>> {
+    let box_head = MlpConfig::new(d, d, 4).with_layers(3).with_zero_last(true);
+    (0..layers).map(|_| box_head.init(device)).collect()
 }
 
-impl FeedForwardConfig {
-    /// Builds the sub-layer with PyTorch-style default Linear initialisation.
-    pub fn init<B: Backend>(&self, device: &B::Device) -> FeedForward<B> {
-        FeedForward {
-            expand: LinearConfig::new(self.d_model, self.ffn_dim).init(device),
-            contract: LinearConfig::new(self.ffn_dim, self.d_model).init(device),
-            norm: LayerNormConfig::new(self.d_model).init(device),
-        }
-    }
-}
-
-/// The post-norm feed-forward sub-layer `LN(x + W₂·ReLU(W₁·x))` of a transformer layer.
-#[derive(Module, Debug)]
-pub struct FeedForward<B: Backend> {
-    expand: Linear<B>,
-    contract: Linear<B>,
-    norm: LayerNorm<B>,
-}
-
-impl<B: Backend> FeedForward<B> {
-    /// Applies the sub-layer.
-    ///
-    /// # Shapes
-    /// - `x`: `[B, N, d]`
-    /// - returns `[B, N, d]`
-    pub fn forward(&self, x: Tensor<B, 3>) -> Tensor<B, 3> {
-        let update = self.contract.forward(relu(self.expand.forward(x.clone())));
-        self.norm.forward(x + update)
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use burn::backend::NdArray;
-    use burn::tensor::Distribution;
-
-    type Nd = NdArray<f32>;
-
-    #[test]
-    fn feed_forward_is_a_normalised_residual() {
-        let device = Default::default();
-        let ffn = FeedForwardConfig::new(4, 8).init::<Nd>(&device);
-        let x = Tensor::<Nd, 3>::random([2, 3, 4], Distribution::Normal(0.0, 1.0), &device);
-        let y = ffn.forward(x.clone());
-        let manual = ffn
-            .norm
-            .forward(x.clone() + ffn.contract.forward(relu(ffn.expand.forward(x))));
-        y.clone()
-            .into_data()
-            .assert_approx_eq::<f32>(&manual.into_data(), burn::tensor::Tolerance::absolute(1e-6));
-        // Layer norm: every row has mean 0.
-        let mean = y.mean_dim(2).abs().max().into_scalar();
-        assert!(mean < 1e-5, "{mean}");
-    }
+/// The class logits of a layer's output `x`, and its boxes refined from `reference` as
+/// `box = σ(Δ + logit(reference))`.
+///
+/// # Shapes
+/// - `x`: `[B, Q, d]`; `reference`: `[B, Q, 4]`, normalised `(cx, cy, w, h)` in (0, 1)
+/// - returns logits `[B, Q, C]` and boxes `[B, Q, 4]`
+pub(super) fn predict<B: Backend>(
+    class_head: &Linear<B>,
+    box_head: &Mlp<B>,
+    x: Tensor<B, 3>,
+    reference: Tensor<B, 3>,
+) -> LayerPrediction<B> {
+    let boxes = sigmoid(box_head.forward(x.clone()) + inverse_sigmoid(reference, LOGIT_EPS));
+    let logits = class_head.forward(x);
+    LayerPrediction { logits, boxes }
 }

@@ -7,18 +7,18 @@
 pub mod decoder;
 pub mod deformable_attention;
 pub mod encoder;
+pub mod ffn;
 pub mod heads;
 pub mod position;
 pub mod sampling;
 
-pub use decoder::{
-    DecoderLayer, DecoderOutput, DeformableDecoder, DeformableDecoderConfig, LayerPrediction,
-};
+pub use decoder::{DecoderLayer, DecoderOutput, DeformableDecoder, DeformableDecoderConfig};
 pub use deformable_attention::{
     MultiScaleDeformableAttention, MultiScaleDeformableAttentionConfig, Reference,
 };
 pub use encoder::{DeformableEncoder, DeformableEncoderConfig, EncoderLayer, EncoderMemory};
-pub use heads::{FeedForward, FeedForwardConfig};
+pub use ffn::{FeedForward, FeedForwardConfig};
+pub use heads::LayerPrediction;
 pub use position::{sine_box_embedding, sine_position_map};
 pub use sampling::{LevelShapes, sample_levels};
 
