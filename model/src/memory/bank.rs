@@ -1,9 +1,12 @@
-//! The per-tracklet memory banks and the Hierarchical Memory Controller that fills them.
+//! The per-tracklet memory banks; the Hierarchical Memory Controller that fills them is in
+//! [`super::hierarchical_controller`].
 
 use std::collections::HashMap;
 
 use burn::prelude::*;
 use serde::{Deserialize, Serialize};
+
+use super::hierarchical_controller::Placement;
 
 /// Identity of a tracklet, as the tracklet manager numbers them.
 pub type TrackletId = u64;
@@ -213,6 +216,70 @@ impl<B: Backend> MemoryBank<B> {
         Ok((embeddings, occupied))
     }
 
+    /// Writes one embedding per listed tracklet into the slots that `place` picks for it from
+    /// the tracklet's current slots (the policy of
+    /// [`HierarchicalMemoryController::write`](super::HierarchicalMemoryController::write),
+    /// which calls this).
+    ///
+    /// # Shapes
+    /// - `embeddings`: `[ids.len(), d]`, row `k` for tracklet `ids[k]`; `confidences`: `ids.len()`
+    pub(super) fn write_placed(
+        &mut self,
+        ids: &[TrackletId],
+        embeddings: Tensor<B, 2>,
+        confidences: &[f32],
+        frame: u64,
+        place: impl Fn(&[Option<SlotEntry>], SlotEntry) -> Placement,
+    ) -> Result<(), MemoryError> {
+        check_dims(
+            "embeddings to write",
+            &embeddings.dims(),
+            &[ids.len(), self.dim],
+        )?;
+        check_dims("confidences", &[confidences.len()], &[ids.len()])?;
+        let (n_t, n_m) = (self.len(), self.n_m);
+        let mut source = vec![0i64; n_t];
+        let mut written = vec![false; n_t * n_m];
+        for (k, (&id, &confidence)) in ids.iter().zip(confidences).enumerate() {
+            if !confidence.is_finite() {
+                return Err(MemoryError::BadConfidence {
+                    id,
+                    value: confidence,
+                });
+            }
+            let r = self.row(id)?;
+            if written[r * n_m..(r + 1) * n_m].contains(&true) {
+                return Err(MemoryError::DuplicateTracklet(id));
+            }
+            let entry = SlotEntry { frame, confidence };
+            let placement = place(&self.slots[r], entry);
+            for s in placement.stable.into_iter().chain([placement.dynamic]) {
+                self.slots[r][s] = Some(entry);
+                written[r * n_m + s] = true;
+            }
+            source[r] = k as i64;
+        }
+        if ids.is_empty() {
+            return Ok(());
+        }
+        // Non-empty ids all resolved to rows, so the bank holds embeddings.
+        let Some(old) = self.embeddings.take() else {
+            return Ok(());
+        };
+        let d = self.dim;
+        let device = &self.device;
+        let source = Tensor::from_data(TensorData::new(source, [n_t]), device);
+        let new = embeddings
+            .select(0, source)
+            .unsqueeze_dim::<3>(1)
+            .expand([n_t, n_m, d]);
+        let written = Tensor::<B, 2, Bool>::from_data(TensorData::new(written, [n_t, n_m]), device)
+            .unsqueeze_dim::<3>(2)
+            .expand([n_t, n_m, d]);
+        self.embeddings = Some(old.mask_where(written, new));
+        Ok(())
+    }
+
     fn row(&self, id: TrackletId) -> Result<usize, MemoryError> {
         self.rows
             .get(&id)
@@ -224,119 +291,6 @@ impl<B: Backend> MemoryBank<B> {
         let rows: Vec<i64> = rows.iter().map(|&r| r as i64).collect();
         Tensor::from_data(TensorData::new(rows.clone(), [rows.len()]), &self.device)
     }
-}
-
-/// The Hierarchical Memory Controller: decides which slots a new embedding goes to.
-///
-/// Every observation enters the Dynamic Interaction Memory (an empty slot, else the oldest one:
-/// FIFO, so it holds the `n_m/2` most recent frames). An observation whose confidence reaches
-/// `stable_min_confidence` also enters the Stable Identity Memory: an empty slot, else the
-/// lowest-confidence keyframe if the new one is strictly more confident (the oldest among equals),
-/// so the stable half keeps the `n_m/2` most confident keyframes seen so far.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct HierarchicalMemoryController {
-    /// Minimum confidence for a keyframe of the Stable Identity Memory.
-    pub stable_min_confidence: f32,
-}
-
-/// The slots one observation is written to.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Placement {
-    /// Slot in the Stable Identity Memory, if the observation qualifies.
-    pub stable: Option<usize>,
-    /// Slot in the Dynamic Interaction Memory.
-    pub dynamic: usize,
-}
-
-impl HierarchicalMemoryController {
-    /// Where `entry` goes in a bank whose slots are `slots` (`n_m` of them).
-    pub fn place(&self, slots: &[Option<SlotEntry>], entry: SlotEntry) -> Placement {
-        let half = slots.len() / 2;
-        let dynamic = half + lowest(&slots[half..], |e| (0.0, e.frame));
-        let stable = (entry.confidence >= self.stable_min_confidence)
-            .then(|| lowest(&slots[..half], |e| (e.confidence, e.frame)))
-            .filter(|&s| slots[s].is_none_or(|old| entry.confidence > old.confidence));
-        Placement { stable, dynamic }
-    }
-
-    /// Writes one embedding per listed tracklet into `bank`.
-    ///
-    /// # Shapes
-    /// - `embeddings`: `[ids.len(), d]`, row `k` for tracklet `ids[k]`; `confidences`: `ids.len()`
-    ///
-    /// Gradients flow from the stored slots back into `embeddings` until the bank is detached.
-    pub fn write<B: Backend>(
-        &self,
-        bank: &mut MemoryBank<B>,
-        ids: &[TrackletId],
-        embeddings: Tensor<B, 2>,
-        confidences: &[f32],
-        frame: u64,
-    ) -> Result<(), MemoryError> {
-        check_dims(
-            "embeddings to write",
-            &embeddings.dims(),
-            &[ids.len(), bank.dim],
-        )?;
-        check_dims("confidences", &[confidences.len()], &[ids.len()])?;
-        let (n_t, n_m) = (bank.len(), bank.n_m);
-        let mut source = vec![0i64; n_t];
-        let mut written = vec![false; n_t * n_m];
-        for (k, (&id, &confidence)) in ids.iter().zip(confidences).enumerate() {
-            if !confidence.is_finite() {
-                return Err(MemoryError::BadConfidence {
-                    id,
-                    value: confidence,
-                });
-            }
-            let r = bank.row(id)?;
-            if written[r * n_m..(r + 1) * n_m].contains(&true) {
-                return Err(MemoryError::DuplicateTracklet(id));
-            }
-            let entry = SlotEntry { frame, confidence };
-            let placement = self.place(&bank.slots[r], entry);
-            for s in placement.stable.into_iter().chain([placement.dynamic]) {
-                bank.slots[r][s] = Some(entry);
-                written[r * n_m + s] = true;
-            }
-            source[r] = k as i64;
-        }
-        if ids.is_empty() {
-            return Ok(());
-        }
-        // Non-empty ids all resolved to rows, so the bank holds embeddings.
-        let Some(old) = bank.embeddings.take() else {
-            return Ok(());
-        };
-        let d = bank.dim;
-        let device = &bank.device;
-        let source = Tensor::from_data(TensorData::new(source, [n_t]), device);
-        let new = embeddings
-            .select(0, source)
-            .unsqueeze_dim::<3>(1)
-            .expand([n_t, n_m, d]);
-        let written = Tensor::<B, 2, Bool>::from_data(TensorData::new(written, [n_t, n_m]), device)
-            .unsqueeze_dim::<3>(2)
-            .expand([n_t, n_m, d]);
-        bank.embeddings = Some(old.mask_where(written, new));
-        Ok(())
-    }
-}
-
-/// Index of the empty slot, else of the slot with the smallest key.
-fn lowest<K: PartialOrd>(slots: &[Option<SlotEntry>], key: impl Fn(&SlotEntry) -> K) -> usize {
-    if let Some(empty) = slots.iter().position(Option::is_none) {
-        return empty;
-    }
-    let mut best = 0;
-    for (s, e) in slots.iter().enumerate().skip(1) {
-        if let (Some(e), Some(b)) = (e, &slots[best])
-            && key(e) < key(b)
-        {
-            best = s;
-        }
-    }
-    best
 }
 
 /// A bank needs an even number n_m ≥ 2 of slots: two equal halves.
@@ -366,38 +320,33 @@ pub(crate) fn check_dims(
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
+    use crate::memory::HierarchicalMemoryController;
     use crate::testing::TestAutodiff;
     use burn::backend::NdArray;
 
-    type Nd = NdArray<f32>;
-    const D: usize = 3;
+    pub(in crate::memory) type Nd = NdArray<f32>;
+    pub(in crate::memory) const D: usize = 3;
 
-    fn controller() -> HierarchicalMemoryController {
+    pub(in crate::memory) fn controller() -> HierarchicalMemoryController {
         HierarchicalMemoryController {
             stable_min_confidence: 0.3,
         }
     }
 
     /// An embedding that encodes (tracklet, frame) so slots can be checked by value.
-    fn code(id: TrackletId, frame: u64) -> f32 {
+    pub(in crate::memory) fn code(id: TrackletId, frame: u64) -> f32 {
         id as f32 * 1000.0 + frame as f32
     }
 
-    fn write_frame(bank: &mut MemoryBank<Nd>, ids: &[TrackletId], conf: &[f32], frame: u64) {
+    pub(in crate::memory) fn write_frame(bank: &mut MemoryBank<Nd>, ids: &[TrackletId], conf: &[f32], frame: u64) {
         let values: Vec<f32> = ids.iter().flat_map(|&id| [code(id, frame); D]).collect();
         let e = Tensor::from_data(TensorData::new(values, [ids.len(), D]), &Default::default());
         controller().write(bank, ids, e, conf, frame).unwrap();
     }
 
-    /// Deterministic pseudo-random confidences in [0, 1).
-    fn confidence(id: TrackletId, frame: u64) -> f32 {
-        let x = (id * 7919 + frame * 104_729) % 1000;
-        x as f32 / 1000.0
-    }
-
-    fn stored_codes(bank: &MemoryBank<Nd>, id: TrackletId) -> Vec<Option<f32>> {
+    pub(in crate::memory) fn stored_codes(bank: &MemoryBank<Nd>, id: TrackletId) -> Vec<Option<f32>> {
         let (e, _) = bank.read(&[id]).unwrap();
         let values = e.into_data().to_vec::<f32>().unwrap();
         bank.slots(id)
@@ -412,74 +361,6 @@ mod tests {
                 })
             })
             .collect()
-    }
-
-    #[test]
-    fn bank_bounds_and_policies() {
-        let n_m = 6;
-        let mut bank = MemoryBank::<Nd>::new(n_m, D, &Default::default()).unwrap();
-        let ids = [3, 8, 42];
-        bank.add(&ids).unwrap();
-        for frame in 0..40u64 {
-            // Tracklet 42 is unseen on every third frame.
-            let seen: Vec<TrackletId> = ids
-                .iter()
-                .copied()
-                .filter(|&id| id != 42 || frame % 3 != 0)
-                .collect();
-            let conf: Vec<f32> = seen.iter().map(|&id| confidence(id, frame)).collect();
-            write_frame(&mut bank, &seen, &conf, frame);
-            assert_eq!(bank.embeddings().unwrap().dims(), [3, n_m, D]);
-            for &id in &ids {
-                let frames: Vec<u64> = (0..=frame).filter(|&f| id != 42 || f % 3 != 0).collect();
-                check_policies(&bank, id, &frames, n_m / 2);
-            }
-        }
-    }
-
-    /// The stable half holds the most confident qualifying keyframes, the dynamic half the most
-    /// recent frames, each slot with the embedding written at its frame.
-    fn check_policies(bank: &MemoryBank<Nd>, id: TrackletId, frames: &[u64], half: usize) {
-        let slots = bank.slots(id).unwrap();
-        assert_eq!(slots.len(), 2 * half);
-        let codes = stored_codes(bank, id);
-        for (entry, code_) in slots.iter().zip(&codes) {
-            if let Some(e) = entry {
-                assert_eq!(*code_, Some(code(id, e.frame)));
-            }
-        }
-        let mut recent: Vec<u64> = frames.iter().rev().take(half).copied().collect();
-        recent.sort();
-        let mut dynamic: Vec<u64> = slots[half..].iter().flatten().map(|e| e.frame).collect();
-        dynamic.sort();
-        assert_eq!(dynamic, recent);
-
-        let mut qualifying: Vec<f32> = frames
-            .iter()
-            .map(|&f| confidence(id, f))
-            .filter(|&c| c >= controller().stable_min_confidence)
-            .collect();
-        qualifying.sort_by(|a, b| b.total_cmp(a));
-        qualifying.truncate(half);
-        let mut stable: Vec<f32> = slots[..half]
-            .iter()
-            .flatten()
-            .map(|e| e.confidence)
-            .collect();
-        stable.sort_by(|a, b| b.total_cmp(a));
-        assert_eq!(stable, qualifying);
-    }
-
-    #[test]
-    fn low_confidence_never_enters_the_stable_half() {
-        let mut bank = MemoryBank::<Nd>::new(4, D, &Default::default()).unwrap();
-        bank.add(&[1]).unwrap();
-        for frame in 0..5 {
-            write_frame(&mut bank, &[1], &[0.1], frame);
-        }
-        let slots = bank.slots(1).unwrap();
-        assert!(slots[..2].iter().all(Option::is_none));
-        assert_eq!(stored_codes(&bank, 1)[..2], [None, None]);
     }
 
     #[test]

@@ -5,9 +5,8 @@ use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
 use burn::tensor::activation::sigmoid;
 
-use super::bank::{
-    HierarchicalMemoryController, MemoryBank, MemoryError, TrackletId, check_bank_size, check_dims,
-};
+use super::bank::{MemoryBank, MemoryError, TrackletId, check_bank_size, check_dims};
+use super::hierarchical_controller::HierarchicalMemoryController;
 use super::moe::{SharedMoe, SharedMoeConfig};
 use super::router::{MemoryRouter, MemoryRouterConfig, Routed};
 use super::selector::{GatedSelector, GatedSelectorConfig};

@@ -16,14 +16,14 @@
 
 pub mod bank;
 pub mod expert_track;
+pub mod hierarchical_controller;
 pub mod moe;
 pub mod router;
 pub mod selector;
 
-pub use bank::{
-    HierarchicalMemoryController, MemoryBank, MemoryError, Placement, SlotEntry, TrackletId,
-};
+pub use bank::{MemoryBank, MemoryError, SlotEntry, TrackletId};
 pub use expert_track::{ExpertTrackMemory, ExpertTrackMemoryConfig, MemoryOutput};
+pub use hierarchical_controller::{HierarchicalMemoryController, Placement};
 pub use moe::{MoeOutput, SharedMoe, SharedMoeConfig};
 pub use router::{MemoryRouter, MemoryRouterConfig, Routed};
 pub use selector::{GatedSelector, GatedSelectorConfig, Selected};
