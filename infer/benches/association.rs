@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 use omnitrack_data::BBox;
 use omnitrack_infer::association::wrap_iou;
-use omnitrack_infer::{DecoderOutput, FrameOutputs, ManagerConfig, Mode, TrackletManager};
+use omnitrack_infer::{Detection, FrameOutputs, ManagerConfig, Mode, TrackletManager};
 
 const WIDTH: f64 = 3760.0;
 const WARM_UP: usize = 20;
@@ -80,12 +80,12 @@ fn frame(m: &TrackletManager, objects: &mut [Object], rng: &mut Lcg) -> FrameOut
             } else {
                 rng.range(0.0, 0.2)
             };
-            DecoderOutput::new(jitter(&t.anchor, rng), score, Vec::new())
+            Detection::new(jitter(&t.anchor, rng), score, Vec::new())
         })
         .collect();
     let candidates = objects
         .iter()
-        .map(|o| DecoderOutput::new(jitter(&o.bbox, rng), rng.range(0.05, 1.0), Vec::new()))
+        .map(|o| Detection::new(jitter(&o.bbox, rng), rng.range(0.05, 1.0), Vec::new()))
         .collect();
     FrameOutputs::new(tracks, candidates)
 }

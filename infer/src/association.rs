@@ -29,8 +29,8 @@
 use omnitrack_data::BBox;
 use serde::{Deserialize, Serialize};
 
-use crate::decoder::DecoderOutput;
 use crate::error::{InferError, Result, check_range};
+use crate::frame_outputs::Detection;
 use crate::kalman::unwrap_near;
 use crate::spatial::ColumnIndex;
 use crate::tracklet::{Tracklet, unit};
@@ -164,7 +164,7 @@ pub fn cosine_similarity(a: &[f32], b: &[f32]) -> Option<f64> {
 /// HMIoU is below `gate`.
 pub fn hybrid_cost(
     cue: &TrackCue,
-    det: &DecoderOutput,
+    det: &Detection,
     weights: &HybridWeights,
     gate: f64,
     width: f64,
@@ -482,8 +482,8 @@ mod tests {
             motion: Some(((101.0, 5.0), (1.0, 0.0))),
         };
         let w = HybridWeights::default();
-        let ahead = DecoderOutput::new(BBox::new(1.0, 0.0, 10.0, 10.0), 0.9, vec![]);
-        let behind = DecoderOutput::new(BBox::new(91.0, 0.0, 10.0, 10.0), 0.9, vec![]);
+        let ahead = Detection::new(BBox::new(1.0, 0.0, 10.0, 10.0), 0.9, vec![]);
+        let behind = Detection::new(BBox::new(91.0, 0.0, 10.0, 10.0), 0.9, vec![]);
         let (a, b) = (
             hybrid_cost(&cue, &ahead, &w, 0.0, W).unwrap(),
             hybrid_cost(&cue, &behind, &w, 0.0, W).unwrap(),

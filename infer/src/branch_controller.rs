@@ -46,9 +46,9 @@ use std::str::FromStr;
 use serde::{Deserialize, Serialize};
 
 use crate::association::wrap_iou;
-use crate::decoder::FrameOutputs;
 use crate::ego_rotation::target_motion;
 use crate::error::{InferError, Result, check_at_least_one, check_range};
+use crate::frame_outputs::FrameOutputs;
 use crate::tracklet::{TrackState, Tracklet};
 
 /// The tracking mode chosen by the user.

@@ -1,7 +1,7 @@
 //! What a branch decides for one frame: which output updates each tracklet and which outputs
 //! start new tracklets. Branches only decide; the manager applies the decision.
 
-use crate::decoder::OutputRef;
+use crate::frame_outputs::OutputRef;
 
 /// The decision of one branch (E2E, TBD or their ensemble) for one frame.
 #[derive(Debug, Clone, PartialEq, Default)]

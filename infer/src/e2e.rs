@@ -19,8 +19,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::association::{assign_boxes, cosine_similarity, suppress_duplicates, wrap_iou};
 use crate::decision::BranchDecision;
-use crate::decoder::{FrameOutputs, OutputRef};
 use crate::error::{Result, check_range};
+use crate::frame_outputs::{FrameOutputs, OutputRef};
 use crate::tracklet::{TrackState, Tracklet};
 
 /// Thresholds of the E2E branch.
@@ -183,14 +183,14 @@ mod tests {
     use omnitrack_data::BBox;
 
     use super::*;
-    use crate::decoder::DecoderOutput;
+    use crate::frame_outputs::Detection;
     use crate::kalman::KalmanConfig;
     use crate::tracklet::LifecycleConfig;
 
     const W: f64 = 1000.0;
 
-    fn out(x: f64, score: f64, emb: f32) -> DecoderOutput {
-        DecoderOutput::new(
+    fn out(x: f64, score: f64, emb: f32) -> Detection {
+        Detection::new(
             BBox::new(x, 100.0, 40.0, 100.0),
             score,
             vec![emb, 1.0 - emb],

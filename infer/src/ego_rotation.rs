@@ -14,7 +14,7 @@
 //! from its constant-velocity prediction; in box widths, its median is the scene's
 //! [`target_motion`], which the `auto` rule reads (see [`crate::branch_controller`]).
 
-use crate::decoder::FrameOutputs;
+use crate::frame_outputs::FrameOutputs;
 use crate::kalman::unwrap_near;
 use crate::tracklet::{TrackState, Tracklet};
 

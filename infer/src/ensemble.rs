@@ -28,8 +28,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::association::{suppress_duplicates, wrap_iou};
 use crate::decision::BranchDecision;
-use crate::decoder::{FrameOutputs, OutputRef, OutputSource};
 use crate::error::{Result, check_range};
+use crate::frame_outputs::{FrameOutputs, OutputRef, OutputSource};
 
 /// Whose output a tracklet takes when both branches update it with different outputs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

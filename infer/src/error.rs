@@ -2,7 +2,7 @@
 
 use thiserror::Error;
 
-use crate::decoder::OutputSource;
+use crate::frame_outputs::OutputSource;
 
 /// Everything that can go wrong when configuring or driving the Tracklet Management.
 #[derive(Debug, Clone, PartialEq, Error)]

@@ -17,11 +17,11 @@
 pub mod association;
 pub mod branch_controller;
 mod decision;
-pub mod decoder;
 pub mod e2e;
 pub mod ego_rotation;
 pub mod ensemble;
 pub mod error;
+pub mod frame_outputs;
 pub mod kalman;
 pub mod network;
 pub mod pipeline;
@@ -36,10 +36,10 @@ pub mod visualize;
 pub mod writer;
 
 pub use branch_controller::{Branch, BranchController, ControllerConfig, Mode, SceneState};
-pub use decoder::{DecoderOutput, FrameOutputs, OutputRef, OutputSource};
 pub use e2e::E2eConfig;
 pub use ensemble::{EnsembleConfig, Preference};
 pub use error::{InferError, Result};
+pub use frame_outputs::{Detection, FrameOutputs, OutputRef, OutputSource};
 pub use kalman::{KalmanBox, KalmanConfig};
 pub use pipeline::{
     FrameEvent, FrameModel, GroundTruthModel, Observer, SequenceTracks, TrackOptions,

@@ -22,8 +22,8 @@ use omnitrack_model::record_hash::{RecordHashes, check_record_file};
 use omnitrack_model::record_layout::decode_fitting_record;
 use serde::Deserialize;
 
-use crate::decoder::{DecoderOutput, FrameOutputs};
 use crate::error::{InferError, Result};
+use crate::frame_outputs::{Detection, FrameOutputs};
 use crate::pipeline::FrameModel;
 use crate::run_dir::{ResolvedCheckpoint, SHIPPED_CHECKPOINT, SHIPPED_MODEL, SHIPPED_STATE};
 use crate::tracklet::TrackState;
@@ -148,7 +148,7 @@ impl<B: TrackerBackend> NetworkTracker<B> {
         let output = |i: usize| {
             let b = &boxes[4 * i..4 * i + 4];
             let bbox = pixels([b[0], b[1], b[2], b[3]], ext, self.width, self.height);
-            DecoderOutput::new(
+            Detection::new(
                 bbox,
                 f64::from(scores[i]),
                 hidden[d * i..d * (i + 1)].to_vec(),
@@ -199,9 +199,9 @@ impl<B: TrackerBackend> FrameModel for NetworkTracker<B> {
 /// The track outputs of a network without FlexiTrack instances (the ablation): nothing follows
 /// a tracklet, so each gets a zero-score output at its anchor and is continued only through the
 /// candidates (TBD association, E2E re-entry).
-fn untracked(live: &[LiveTracklet<'_>], d: usize) -> Vec<DecoderOutput> {
+fn untracked(live: &[LiveTracklet<'_>], d: usize) -> Vec<Detection> {
     live.iter()
-        .map(|t| DecoderOutput::new(t.anchor, 0.0, vec![0.0; d]))
+        .map(|t| Detection::new(t.anchor, 0.0, vec![0.0; d]))
         .collect()
 }
 

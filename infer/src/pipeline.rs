@@ -16,8 +16,8 @@ use omnitrack_data::mot::ResultRow;
 use omnitrack_data::sequence::{Annotation, Frame, Sequence};
 
 use crate::branch_controller::Mode;
-use crate::decoder::{DecoderOutput, FrameOutputs};
 use crate::error::{InferError, Result};
+use crate::frame_outputs::{Detection, FrameOutputs};
 use crate::tracklet::Tracklet;
 use crate::tracklet_manager::{FrameResult, LiveTracklet, ManagerConfig, TrackletManager};
 use crate::writer;
@@ -236,17 +236,17 @@ impl GroundTruthModel {
         (self.seed >> 11) as f64 / (1u64 << 52) as f64 - 1.0
     }
 
-    fn output(&mut self, b: BBox) -> DecoderOutput {
+    fn output(&mut self, b: BBox) -> Detection {
         let (dx, dy) = (
             self.jitter * b.w * self.uniform(),
             self.jitter * b.h * self.uniform(),
         );
-        DecoderOutput::new(BBox::new(b.x + dx, b.y + dy, b.w, b.h), 0.9, vec![0.0; 2])
+        Detection::new(BBox::new(b.x + dx, b.y + dy, b.w, b.h), 0.9, vec![0.0; 2])
     }
 
     /// The output of `live`: the annotation of the identity it follows, which is the one its
     /// anchor overlapped most when it was first seen.
-    fn follow(&mut self, live: &LiveTracklet<'_>, truth: &[Annotation]) -> DecoderOutput {
+    fn follow(&mut self, live: &LiveTracklet<'_>, truth: &[Annotation]) -> Detection {
         let width = self.width;
         let target = match self.follows.get(&live.id) {
             Some(id) => truth.iter().find(|a| a.id == *id),
@@ -262,7 +262,7 @@ impl GroundTruthModel {
                 self.follows.insert(live.id, a.id);
                 self.output(a.bbox)
             }
-            None => DecoderOutput::new(live.anchor, MISS_SCORE, vec![0.0; 2]),
+            None => Detection::new(live.anchor, MISS_SCORE, vec![0.0; 2]),
         }
     }
 }

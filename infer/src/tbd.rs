@@ -24,9 +24,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::association::{HybridWeights, TrackCue, assign_boxes, hybrid_cost, suppress_duplicates};
 use crate::decision::BranchDecision;
-use crate::decoder::{FrameOutputs, OutputRef};
 use crate::ego_rotation::estimate_rotation;
 use crate::error::{InferError, Result, check_at_least_one, check_range};
+use crate::frame_outputs::{FrameOutputs, OutputRef};
 use crate::tracklet::{TrackState, Tracklet};
 
 /// Thresholds and weights of the TBD branch.

@@ -2,7 +2,7 @@
 
 use omnitrack_data::BBox;
 
-use crate::decoder::DecoderOutput;
+use crate::frame_outputs::Detection;
 use crate::kalman::KalmanConfig;
 use crate::tracklet::{LifecycleConfig, Tracklet};
 
@@ -10,8 +10,8 @@ use crate::tracklet::{LifecycleConfig, Tracklet};
 pub(crate) const W: f64 = 1000.0;
 
 /// An output without embedding: a 40×100 box at (`x`, 100).
-pub(crate) fn out(x: f64, score: f64) -> DecoderOutput {
-    DecoderOutput::new(BBox::new(x, 100.0, 40.0, 100.0), score, vec![])
+pub(crate) fn out(x: f64, score: f64) -> Detection {
+    Detection::new(BBox::new(x, 100.0, 40.0, 100.0), score, vec![])
 }
 
 /// A tracklet born on the first frame (so `Tracked` at once) on `out(x, 0.9)`.

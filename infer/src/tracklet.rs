@@ -19,8 +19,8 @@ use std::collections::VecDeque;
 use omnitrack_data::BBox;
 use serde::{Deserialize, Serialize};
 
-use crate::decoder::DecoderOutput;
 use crate::error::{Result, check_at_least_one};
+use crate::frame_outputs::Detection;
 use crate::kalman::{KalmanBox, KalmanConfig, unwrap_near};
 
 /// Where a tracklet is in its life.
@@ -97,7 +97,7 @@ impl Tracklet {
     /// A new tracklet from `output` in frame `frame`; `confirmed` skips the tentative state.
     pub(crate) fn birth(
         id: u64,
-        output: &DecoderOutput,
+        output: &Detection,
         frame: u64,
         confirmed: bool,
         kalman: &KalmanConfig,
@@ -130,7 +130,7 @@ impl Tracklet {
     /// Records that `output` observes this tracklet in frame `frame`.
     pub(crate) fn observe(
         &mut self,
-        output: &DecoderOutput,
+        output: &Detection,
         frame: u64,
         width: f64,
         kalman: &KalmanConfig,
@@ -268,8 +268,8 @@ mod tests {
 
     const W: f64 = 100.0;
 
-    fn out(x: f64, score: f64) -> DecoderOutput {
-        DecoderOutput::new(BBox::new(x, 10.0, 10.0, 20.0), score, vec![0.5])
+    fn out(x: f64, score: f64) -> Detection {
+        Detection::new(BBox::new(x, 10.0, 10.0, 20.0), score, vec![0.5])
     }
 
     fn born(confirmed: bool, life: &LifecycleConfig) -> Tracklet {

@@ -18,10 +18,10 @@ use crate::branch_controller::{
     Branch, BranchController, ControllerConfig, Mode, SceneState, SceneThresholds,
 };
 use crate::decision::BranchDecision;
-use crate::decoder::FrameOutputs;
 use crate::e2e::{self, E2eConfig};
 use crate::ensemble::{self, EnsembleConfig};
 use crate::error::{InferError, Result, check_at_least_one, check_positive, check_range};
+use crate::frame_outputs::FrameOutputs;
 use crate::kalman::KalmanConfig;
 use crate::tbd::{self, TbdConfig};
 use crate::tracklet::{LifecycleConfig, TrackState, Tracklet};
@@ -420,12 +420,12 @@ mod tests {
     use std::collections::HashMap;
 
     use super::*;
-    use crate::decoder::DecoderOutput;
     use crate::ensemble::Preference;
+    use crate::frame_outputs::Detection;
     use crate::test_support::{W, out as obj};
 
-    fn emb(x: f64, score: f64, e: [f32; 2]) -> DecoderOutput {
-        DecoderOutput {
+    fn emb(x: f64, score: f64, e: [f32; 2]) -> Detection {
+        Detection {
             embedding: e.to_vec(),
             ..obj(x, score)
         }
@@ -437,8 +437,8 @@ mod tests {
 
     fn step(
         m: &mut TrackletManager,
-        tracks: Vec<DecoderOutput>,
-        candidates: Vec<DecoderOutput>,
+        tracks: Vec<Detection>,
+        candidates: Vec<Detection>,
     ) -> FrameResult {
         m.step(FrameOutputs::new(tracks, candidates)).unwrap()
     }
@@ -590,7 +590,7 @@ mod tests {
 
     /// One scripted frame: the FlexiTrack output of each listed tracklet id (unlisted ones see
     /// nothing: a weak output at their anchor), and the candidates.
-    type Script = (Vec<(u64, f64, f64)>, Vec<DecoderOutput>);
+    type Script = (Vec<(u64, f64, f64)>, Vec<Detection>);
 
     /// Drives managers in the three fixed modes through the same frames.
     fn run_modes(frames: &[Script]) -> Vec<Vec<Vec<u64>>> {
@@ -987,7 +987,7 @@ mod tests {
         for frame in 0..10_000 {
             let random = |x: f64, score: f64, rng: &mut Lcg| {
                 let e = (0..4).map(|_| rng.next() as f32).collect();
-                DecoderOutput::new(BBox::new(x, 50.0 + 10.0 * rng.next(), 30.0, 80.0), score, e)
+                Detection::new(BBox::new(x, 50.0 + 10.0 * rng.next(), 30.0, 80.0), score, e)
             };
             let live: Vec<_> = m
                 .live_tracklets()
@@ -1068,7 +1068,7 @@ mod tests {
                 let tracks: Vec<_> = m.live_tracklets().iter().map(|t| obj(t.anchor.x + 1.0, 0.7)).collect();
                 let candidates = cands
                     .iter()
-                    .map(|&(x, s, w)| DecoderOutput::new(BBox::new(x, 100.0, w, 90.0), s, vec![]))
+                    .map(|&(x, s, w)| Detection::new(BBox::new(x, 100.0, w, 90.0), s, vec![]))
                     .collect();
                 match m.step(FrameOutputs::new(tracks, candidates)) {
                     Ok(r) => {

@@ -9,7 +9,7 @@ use omnitrack_data::BBox;
 use omnitrack_data::mot::{ResultRow, write_results};
 use omnitrack_data::synth::{SynthConfig, SynthSequence, SynthSplit};
 use omnitrack_eval::{Format, Options, evaluate_dirs};
-use omnitrack_infer::{DecoderOutput, FrameOutputs, ManagerConfig, Mode, TrackletManager};
+use omnitrack_infer::{Detection, FrameOutputs, ManagerConfig, Mode, TrackletManager};
 
 const FRAMES: usize = 60;
 const SEQUENCES: u32 = 2;
@@ -59,14 +59,14 @@ fn track(seqs: &[SynthSequence], out: &Path) {
                 .iter()
                 .filter(|a| a.visibility >= 0.5)
                 .map(|a| {
-                    DecoderOutput::new(jitter(a.bbox, a.id * 1000 + frame as u64), 0.9, Vec::new())
+                    Detection::new(jitter(a.bbox, a.id * 1000 + frame as u64), 0.9, Vec::new())
                 })
                 .collect();
             // The TBD branch reads the FlexiTrack outputs too; scored 0 they carry no evidence.
             let track_outputs = manager
                 .live_tracklets()
                 .iter()
-                .map(|t| DecoderOutput::new(t.anchor, 0.0, Vec::new()))
+                .map(|t| Detection::new(t.anchor, 0.0, Vec::new()))
                 .collect();
             let result = manager
                 .step(FrameOutputs::new(track_outputs, candidates))

@@ -340,13 +340,21 @@ pub(super) mod tests {
         id as f32 * 1000.0 + frame as f32
     }
 
-    pub(in crate::memory) fn write_frame(bank: &mut MemoryBank<Nd>, ids: &[TrackletId], conf: &[f32], frame: u64) {
+    pub(in crate::memory) fn write_frame(
+        bank: &mut MemoryBank<Nd>,
+        ids: &[TrackletId],
+        conf: &[f32],
+        frame: u64,
+    ) {
         let values: Vec<f32> = ids.iter().flat_map(|&id| [code(id, frame); D]).collect();
         let e = Tensor::from_data(TensorData::new(values, [ids.len(), D]), &Default::default());
         controller().write(bank, ids, e, conf, frame).unwrap();
     }
 
-    pub(in crate::memory) fn stored_codes(bank: &MemoryBank<Nd>, id: TrackletId) -> Vec<Option<f32>> {
+    pub(in crate::memory) fn stored_codes(
+        bank: &MemoryBank<Nd>,
+        id: TrackletId,
+    ) -> Vec<Option<f32>> {
         let (e, _) = bank.read(&[id]).unwrap();
         let values = e.into_data().to_vec::<f32>().unwrap();
         bank.slots(id)

@@ -75,7 +75,6 @@ fn lowest<K: PartialOrd>(slots: &[Option<SlotEntry>], key: impl Fn(&SlotEntry) -
     best
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;

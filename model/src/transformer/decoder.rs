@@ -136,9 +136,10 @@ impl<B: BilinearSamplingBackend> DecoderLayer<B> {
     }
 }
 
-/// The decoder output.
+/// What the decoder gives for a batch of queries: every layer's predictions and the last
+/// layer's embeddings.
 #[derive(Debug, Clone)]
-pub struct DecoderOutput<B: Backend> {
+pub struct DecoderPredictions<B: Backend> {
     /// One prediction per layer, first to last.
     pub layers: Vec<LayerPrediction<B>>,
     /// The last layer's output embeddings, `[B, Q, d]`.
@@ -175,7 +176,7 @@ impl<B: BilinearSamplingBackend> DeformableDecoder<B> {
         anchors: Tensor<B, 3>,
         memory: &EncoderMemory<B>,
         mask: Option<Tensor<B, 2, Bool>>,
-    ) -> Result<DecoderOutput<B>, TransformerError> {
+    ) -> Result<DecoderPredictions<B>, TransformerError> {
         let [b, q, d] = content.dims();
         check_shape(
             "decoder content",
@@ -204,7 +205,7 @@ impl<B: BilinearSamplingBackend> DeformableDecoder<B> {
             reference = prediction.boxes.clone().detach();
             layers.push(prediction);
         }
-        Ok(DecoderOutput { layers, hidden: x })
+        Ok(DecoderPredictions { layers, hidden: x })
     }
 
     /// The embedding width d.
@@ -278,7 +279,7 @@ mod tests {
         models: &(DeformableEncoder<B>, DeformableDecoder<B>),
         input: (Vec<Tensor<B, 4>>, Tensor<B, 3>, Tensor<B, 3>),
         mask: Option<Tensor<B, 2, Bool>>,
-    ) -> DecoderOutput<B> {
+    ) -> DecoderPredictions<B> {
         let (levels, content, anchors) = input;
         let memory = models.0.forward(levels).unwrap();
         models.1.forward(content, anchors, &memory, mask).unwrap()
@@ -342,7 +343,7 @@ mod tests {
     }
 
     /// Output of query 0 (all layers' predictions and the hidden state).
-    fn query_zero(out: &DecoderOutput<Nd>) -> Vec<f32> {
+    fn query_zero(out: &DecoderPredictions<Nd>) -> Vec<f32> {
         let mut all = out
             .hidden
             .clone()

@@ -209,11 +209,7 @@ impl<B: BilinearSamplingBackend> MultiScaleDeformableAttention<B> {
 
 /// A Linear layer with Xavier-uniform weights and a zero bias (the initialisation of the
 /// deformable-attention projections in Deformable DETR).
-fn xavier_linear<B: Backend>(
-    d_in: usize,
-    d_out: usize,
-    device: &B::Device,
-) -> Linear<B> {
+fn xavier_linear<B: Backend>(d_in: usize, d_out: usize, device: &B::Device) -> Linear<B> {
     let mut linear = LinearConfig::new(d_in, d_out)
         .with_initializer(Initializer::XavierUniform { gain: 1.0 })
         .init(device);

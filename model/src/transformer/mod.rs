@@ -12,7 +12,7 @@ pub mod heads;
 pub mod position;
 pub mod sampling;
 
-pub use decoder::{DecoderLayer, DecoderOutput, DeformableDecoder, DeformableDecoderConfig};
+pub use decoder::{DecoderLayer, DecoderPredictions, DeformableDecoder, DeformableDecoderConfig};
 pub use deformable_attention::{
     MultiScaleDeformableAttention, MultiScaleDeformableAttentionConfig, Reference,
 };

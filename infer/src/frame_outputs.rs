@@ -11,9 +11,10 @@ use crate::error::{InferError, Result};
 /// squared noise terms of the motion filter stay finite.
 const MAX_COORDINATE: f64 = 1e9;
 
-/// One decoder output: a box in panorama pixels, a confidence and an embedding.
+/// What the decoder gives for one query, as the Tracklet Management reads it: a box in panorama
+/// pixels, a confidence and an embedding. An entry of D^F or D^L.
 #[derive(Debug, Clone, PartialEq, Default)]
-pub struct DecoderOutput {
+pub struct Detection {
     /// Box in pixels; its left edge may lie anywhere (it is wrapped into `[0, W)` on entry).
     pub bbox: BBox,
     /// Confidence in `[0, 1]` (sigmoid of the class logit).
@@ -22,7 +23,7 @@ pub struct DecoderOutput {
     pub embedding: Vec<f32>,
 }
 
-impl DecoderOutput {
+impl Detection {
     /// An output from its parts.
     pub fn new(bbox: BBox, score: f64, embedding: Vec<f32>) -> Self {
         Self {
@@ -38,9 +39,9 @@ impl DecoderOutput {
 pub struct FrameOutputs {
     /// D^F: the FlexiTrack outputs, one per live tracklet, in the order of
     /// [`TrackletManager::live_tracklets`](crate::TrackletManager::live_tracklets).
-    pub track_outputs: Vec<DecoderOutput>,
+    pub track_outputs: Vec<Detection>,
     /// D^L: the learnable-instance outputs (new-object candidates).
-    pub candidates: Vec<DecoderOutput>,
+    pub candidates: Vec<Detection>,
 }
 
 /// Which of the two output lists an output belongs to.
@@ -90,7 +91,7 @@ impl OutputRef {
 
 impl FrameOutputs {
     /// Outputs from the two lists.
-    pub fn new(track_outputs: Vec<DecoderOutput>, candidates: Vec<DecoderOutput>) -> Self {
+    pub fn new(track_outputs: Vec<Detection>, candidates: Vec<Detection>) -> Self {
         Self {
             track_outputs,
             candidates,
@@ -98,7 +99,7 @@ impl FrameOutputs {
     }
 
     /// The output `r` refers to, if it exists.
-    pub fn get(&self, r: OutputRef) -> Option<&DecoderOutput> {
+    pub fn get(&self, r: OutputRef) -> Option<&Detection> {
         match r.source {
             OutputSource::Track => self.track_outputs.get(r.index),
             OutputSource::Candidate => self.candidates.get(r.index),
@@ -113,7 +114,7 @@ impl FrameOutputs {
 
     /// The output `r` refers to. Branches only build references from the outputs they were
     /// given, so a reference out of range is a bug of this crate, not bad input.
-    pub(crate) fn output(&self, r: OutputRef) -> &DecoderOutput {
+    pub(crate) fn output(&self, r: OutputRef) -> &Detection {
         match r.source {
             OutputSource::Track => &self.track_outputs[r.index],
             OutputSource::Candidate => &self.candidates[r.index],
@@ -161,7 +162,7 @@ impl FrameOutputs {
 }
 
 fn check_output(
-    o: &DecoderOutput,
+    o: &Detection,
     embedding_dim: usize,
     width: f64,
 ) -> std::result::Result<(), String> {
@@ -197,8 +198,8 @@ fn check_output(
 mod tests {
     use super::*;
 
-    fn out(x: f64, score: f64) -> DecoderOutput {
-        DecoderOutput::new(BBox::new(x, 0.0, 10.0, 20.0), score, vec![1.0, 0.0])
+    fn out(x: f64, score: f64) -> Detection {
+        Detection::new(BBox::new(x, 0.0, 10.0, 20.0), score, vec![1.0, 0.0])
     }
 
     #[test]
