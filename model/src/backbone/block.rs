@@ -35,8 +35,8 @@ impl BlockKind {
 /// The bottleneck's third convolution and norm are two optional fields rather than one optional
 /// stage because the record's keys are the field names, which follow torchvision
 /// (`layer4.2.conv3`, `layer4.2.bn3`); one sub-module would nest them under its own name and
-/// change the layout of every saved network. They are set together by [`ResidualBlock::new`]
-/// and read together through [`ResidualBlock::expand_stage`], so a block with one and not the
+/// change the layout of every saved network. They are set together by `ResidualBlock::new`
+/// and read together through `ResidualBlock::expand_stage`, so a block with one and not the
 /// other is never built.
 #[derive(Module, Debug)]
 pub struct ResidualBlock<B: Backend> {

@@ -11,6 +11,12 @@
 //! - Eq. 13, `f_pl = GatedSelect(M_i, q_i)` — [`selector::GatedSelector::forward`];
 //! - Eq. 14, `f̂ = λ f_sh + (1 − λ) f_pl` — [`expert_track::fuse`].
 //!
+//! Fig. 5's boxes without an equation:
+//! - Hierarchical Memory Controller —
+//!   [`hierarchical_controller::HierarchicalMemoryController::write`] (slots picked by
+//!   [`HierarchicalMemoryController::place`]);
+//! - Router (top-K_r) — [`router::MemoryRouter::forward`].
+//!
 //! Per frame: [`ExpertTrackMemory::write`] stores each live tracklet's decoder embedding, then
 //! [`ExpertTrackMemory::forward`] reads the banks with those embeddings as queries.
 

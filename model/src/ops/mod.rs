@@ -1,4 +1,11 @@
 //! Custom Burn ops.
+//!
+//! Equations (numbered in order of appearance in the paper's source, Sec. 3 starting at Eq. 1):
+//! - Eq. 7, the S6 transformation `F_S6` (Fig. 4's multi-directional S6) —
+//!   [`selective_scan::selective_scan`];
+//! - Eq. 6, the sampling of S4 inside the dynamic convolution `D_conv`, and the sampling of the
+//!   encoder's and decoder's deformable attention (Fig. 3) — the
+//!   [`bilinear_sampling::BilinearSamplingBackend`] op.
 
 #[cfg(feature = "cube")]
 mod atomic;

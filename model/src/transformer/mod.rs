@@ -3,6 +3,15 @@
 //! bilinear sampling with PyTorch `grid_sample` semantics, multi-scale deformable attention, sine
 //! position embeddings, a post-norm encoder over the projected S3/S4/S5 levels and a post-norm
 //! decoder with per-layer heads and iterative box refinement.
+//!
+//! The paper gives the transformer no equation of its own (the attention is Deformable DETR's).
+//! Fig. 3's boxes:
+//! - encoder — [`encoder::DeformableEncoder::forward`], over the levels that the DynamicSSM
+//!   block (Fig. 4, "integrated into a standard DAB encoder") has refined;
+//! - decoder, fed the concatenated FlexiTrack and learnable instances, giving the proposals
+//!   `D^F` and `D^L` — [`decoder::DeformableDecoder::forward`], its layers
+//!   [`decoder::DecoderLayer::forward`] with the feed-forward sub-layer [`ffn::FeedForward`],
+//!   and after each layer the prediction heads of [`heads`].
 
 pub mod decoder;
 pub mod deformable_attention;
