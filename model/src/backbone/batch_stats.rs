@@ -17,7 +17,7 @@ use burn::prelude::*;
 /// # Shapes
 /// - `x`: `[batch, channels, height, width]`
 /// - output: the same
-pub fn batch_norm_train<B: Backend>(bn: &BatchNorm<B>, x: Tensor<B, 4>) -> Tensor<B, 4> {
+pub(crate) fn batch_norm_train<B: Backend>(bn: &BatchNorm<B>, x: Tensor<B, 4>) -> Tensor<B, 4> {
     let [n, c, h, w] = x.dims();
     let rows = x.reshape([n * c, h * w]);
     let mean = channel_mean(rows.clone(), n, c);
@@ -35,7 +35,7 @@ pub fn batch_norm_train<B: Backend>(bn: &BatchNorm<B>, x: Tensor<B, 4>) -> Tenso
 /// # Shapes
 /// - `x`: `[batch, channels, height, width]`; `scale`, `shift`: `[channels]`
 /// - output: the same as `x`
-pub fn channel_affine<B: Backend>(
+pub(crate) fn channel_affine<B: Backend>(
     x: Tensor<B, 4>,
     scale: Tensor<B, 1>,
     shift: Tensor<B, 1>,

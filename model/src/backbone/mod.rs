@@ -6,7 +6,7 @@
 //! - Fig. 3, "shared backbone", `{S3, S4, S5}` of frame t — [`resnet::ResNet::forward`], whose
 //!   stages are [`block::ResidualBlock`]s with their BatchNorms in a [`norm::BatchNormMode`].
 
-pub mod batch_stats;
+pub(crate) mod batch_stats;
 pub mod block;
 pub mod norm;
 pub mod precise_stats;

@@ -119,7 +119,7 @@ impl DynamicSsmPlacementConfig {
 ///
 /// # Shapes
 /// - `features` and output: `[S3, S4, S5]`, level `i` `[batch, channels[i], height_i, width_i]`
-pub fn apply_placed<B: TrackerBackend>(
+pub(crate) fn apply_placed<B: TrackerBackend>(
     blocks: [&Option<DynamicSsm<B>>; 3],
     features: [Tensor<B, 4>; 3],
 ) -> [Tensor<B, 4>; 3] {

@@ -18,7 +18,7 @@ use burn::tensor::{Distribution, TensorPrimitive};
 use crate::ops::selective_scan::{ScanInputs, SelectiveScanBackend};
 
 /// Number of scan directions.
-pub const DIRECTIONS: usize = 4;
+pub(crate) const DIRECTIONS: usize = 4;
 
 /// Configuration of a [`DirectionalS6`] layer.
 #[derive(Config, Debug)]
@@ -192,7 +192,7 @@ impl<B: SelectiveScanBackend> DirectionalS6<B> {
 
 /// The four scan orders of a map `[B, D, H, W]` as sequences `[B, 4, D, H·W]`: row-major
 /// (`l = h·W + w`), column-major (`l = w·H + h`), and both reversed.
-pub fn to_sequences<B: Backend>(x: Tensor<B, 4>) -> Tensor<B, 4> {
+pub(crate) fn to_sequences<B: Backend>(x: Tensor<B, 4>) -> Tensor<B, 4> {
     let [batch, d, height, width] = x.dims();
     let len = height * width;
     let rows = x.clone().reshape([batch, d, len]);
@@ -205,7 +205,7 @@ pub fn to_sequences<B: Backend>(x: Tensor<B, 4>) -> Tensor<B, 4> {
 
 /// Maps the four outputs `[B, 4, D, H·W]` back to row-major order and averages them (Eq. 7):
 /// `[B, D, H·W]`.
-pub fn from_sequences<B: Backend>(y: Tensor<B, 4>, height: usize, width: usize) -> Tensor<B, 3> {
+pub(crate) fn from_sequences<B: Backend>(y: Tensor<B, 4>, height: usize, width: usize) -> Tensor<B, 3> {
     let [batch, _, d, len] = y.dims();
     let part = |k: usize| y.clone().narrow(1, k, 1).reshape([batch, d, len]);
     let col_major = (part(1) + part(3).flip([2]))

@@ -322,7 +322,7 @@ pub(crate) fn check_dims(
 #[cfg(test)]
 pub(super) mod tests {
     use super::*;
-    use crate::memory::HierarchicalMemoryController;
+    use crate::memory::hierarchical_controller::HierarchicalMemoryController;
     use crate::testing::TestAutodiff;
     use burn::backend::NdArray;
 

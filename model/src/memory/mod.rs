@@ -14,7 +14,7 @@
 //! Fig. 5's boxes without an equation:
 //! - Hierarchical Memory Controller —
 //!   [`hierarchical_controller::HierarchicalMemoryController::write`] (slots picked by
-//!   [`HierarchicalMemoryController::place`]);
+//!   [`hierarchical_controller::HierarchicalMemoryController::place`]);
 //! - Router (top-K_r) — [`router::MemoryRouter::forward`].
 //!
 //! Per frame: [`ExpertTrackMemory::write`] stores each live tracklet's decoder embedding, then
@@ -27,12 +27,8 @@ pub mod moe;
 pub mod router;
 pub mod selector;
 
-pub use bank::{MemoryBank, MemoryError, SlotEntry, TrackletId};
-pub use expert_track::{ExpertTrackMemory, ExpertTrackMemoryConfig, MemoryOutput};
-pub use hierarchical_controller::{HierarchicalMemoryController, Placement};
-pub use moe::{MoeOutput, SharedMoe, SharedMoeConfig};
-pub use router::{MemoryRouter, MemoryRouterConfig, Routed};
-pub use selector::{GatedSelector, GatedSelectorConfig, Selected};
+pub use bank::{MemoryBank, MemoryError, TrackletId};
+pub use expert_track::{ExpertTrackMemory, ExpertTrackMemoryConfig};
 
 /// Score given to empty bank slots before a softmax: far below any real score, but finite so a
 /// bank with no entry yields uniform weights over zero vectors instead of NaN.

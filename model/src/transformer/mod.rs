@@ -21,15 +21,9 @@ pub mod heads;
 pub mod position;
 pub mod sampling;
 
-pub use decoder::{DecoderLayer, DecoderPredictions, DeformableDecoder, DeformableDecoderConfig};
-pub use deformable_attention::{
-    MultiScaleDeformableAttention, MultiScaleDeformableAttentionConfig, Reference,
-};
-pub use encoder::{DeformableEncoder, DeformableEncoderConfig, EncoderLayer, EncoderMemory};
-pub use ffn::{FeedForward, FeedForwardConfig};
+pub use decoder::{DeformableDecoder, DeformableDecoderConfig};
+pub use encoder::{DeformableEncoder, DeformableEncoderConfig, EncoderMemory};
 pub use heads::LayerPrediction;
-pub use position::{sine_box_embedding, sine_position_map};
-pub use sampling::{LevelShapes, sample_levels};
 
 /// Errors of the transformer modules: invalid configurations and inputs whose shapes do not
 /// match the configuration or each other.

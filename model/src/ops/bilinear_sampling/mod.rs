@@ -34,7 +34,7 @@ use burn::tensor::{Tensor, TensorPrimitive, backend::Backend};
 
 /// A backend that can run the bilinear sampling.
 ///
-/// Callers use [`crate::transformer::sample_levels`], which checks the shapes first;
+/// Callers use `sample_levels` of the transformer, which checks the shapes first;
 /// implementations may assume `value` is `[N, S, C]` with `S` the total size of `levels`, and
 /// `loc` is `[N, M, L, 2]` with `L = levels.len()`.
 pub trait BilinearSamplingBackend: Backend {
