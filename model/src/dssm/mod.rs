@@ -20,5 +20,5 @@ pub mod refinement;
 pub mod s6;
 
 pub use dynamic_ssm::{DynamicSsm, DynamicSsmConfig};
-pub use placement::{DssmLevels, DynamicSsmPlacementConfig};
 pub(crate) use placement::apply_placed;
+pub use placement::{DssmLevels, DynamicSsmPlacementConfig};

@@ -205,7 +205,11 @@ pub(crate) fn to_sequences<B: Backend>(x: Tensor<B, 4>) -> Tensor<B, 4> {
 
 /// Maps the four outputs `[B, 4, D, H·W]` back to row-major order and averages them (Eq. 7):
 /// `[B, D, H·W]`.
-pub(crate) fn from_sequences<B: Backend>(y: Tensor<B, 4>, height: usize, width: usize) -> Tensor<B, 3> {
+pub(crate) fn from_sequences<B: Backend>(
+    y: Tensor<B, 4>,
+    height: usize,
+    width: usize,
+) -> Tensor<B, 3> {
     let [batch, _, d, len] = y.dims();
     let part = |k: usize| y.clone().narrow(1, k, 1).reshape([batch, d, len]);
     let col_major = (part(1) + part(3).flip([2]))
