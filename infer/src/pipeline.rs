@@ -17,8 +17,8 @@ use omnitrack_data::rng::Rng;
 use omnitrack_data::sequence::{Annotation, Frame, Sequence};
 
 use crate::branch_controller::Mode;
-use crate::decoder::{DecoderOutput, FrameOutputs};
 use crate::error::{InferError, Result};
+use crate::frame_outputs::{Detection, FrameOutputs};
 use crate::tracklet::Tracklet;
 use crate::tracklet_manager::{FrameResult, LiveTracklet, ManagerConfig, TrackletManager};
 use crate::writer;
@@ -227,17 +227,17 @@ impl GroundTruthModel {
         }
     }
 
-    fn output(&mut self, b: BBox) -> DecoderOutput {
+    fn output(&mut self, b: BBox) -> Detection {
         let (dx, dy) = (
             self.jitter * b.w * self.rng.uniform(-1.0, 1.0),
             self.jitter * b.h * self.rng.uniform(-1.0, 1.0),
         );
-        DecoderOutput::new(BBox::new(b.x + dx, b.y + dy, b.w, b.h), 0.9, vec![0.0; 2])
+        Detection::new(BBox::new(b.x + dx, b.y + dy, b.w, b.h), 0.9, vec![0.0; 2])
     }
 
     /// The output of `live`: the annotation of the identity it follows, which is the one its
     /// anchor overlapped most when it was first seen.
-    fn follow(&mut self, live: &LiveTracklet<'_>, truth: &[Annotation]) -> DecoderOutput {
+    fn follow(&mut self, live: &LiveTracklet<'_>, truth: &[Annotation]) -> Detection {
         let width = self.width;
         let target = match self.follows.get(&live.id) {
             Some(id) => truth.iter().find(|a| a.id == *id),
@@ -253,7 +253,7 @@ impl GroundTruthModel {
                 self.follows.insert(live.id, a.id);
                 self.output(a.bbox)
             }
-            None => DecoderOutput::new(live.anchor, MISS_SCORE, vec![0.0; 2]),
+            None => Detection::new(live.anchor, MISS_SCORE, vec![0.0; 2]),
         }
     }
 }

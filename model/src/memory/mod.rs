@@ -11,22 +11,24 @@
 //! - Eq. 13, `f_pl = GatedSelect(M_i, q_i)` — [`selector::GatedSelector::forward`];
 //! - Eq. 14, `f̂ = λ f_sh + (1 − λ) f_pl` — [`expert_track::fuse`].
 //!
+//! Fig. 5's boxes without an equation:
+//! - Hierarchical Memory Controller —
+//!   [`hierarchical_controller::HierarchicalMemoryController::write`] (slots picked by
+//!   [`hierarchical_controller::HierarchicalMemoryController::place`]);
+//! - Router (top-K_r) — [`router::MemoryRouter::forward`].
+//!
 //! Per frame: [`ExpertTrackMemory::write`] stores each live tracklet's decoder embedding, then
 //! [`ExpertTrackMemory::forward`] reads the banks with those embeddings as queries.
 
 pub mod bank;
 pub mod expert_track;
+pub mod hierarchical_controller;
 pub mod moe;
 pub mod router;
 pub mod selector;
 
-pub use bank::{
-    HierarchicalMemoryController, MemoryBank, MemoryError, Placement, SlotEntry, TrackletId,
-};
-pub use expert_track::{ExpertTrackMemory, ExpertTrackMemoryConfig, MemoryOutput};
-pub use moe::{MoeOutput, SharedMoe, SharedMoeConfig};
-pub use router::{MemoryRouter, MemoryRouterConfig, Routed};
-pub use selector::{GatedSelector, GatedSelectorConfig, Selected};
+pub use bank::{MemoryBank, MemoryError, TrackletId};
+pub use expert_track::{ExpertTrackMemory, ExpertTrackMemoryConfig};
 
 /// Score given to empty bank slots before a softmax: far below any real score, but finite so a
 /// bank with no entry yields uniform weights over zero vectors instead of NaN.

@@ -3,24 +3,27 @@
 //! bilinear sampling with PyTorch `grid_sample` semantics, multi-scale deformable attention, sine
 //! position embeddings, a post-norm encoder over the projected S3/S4/S5 levels and a post-norm
 //! decoder with per-layer heads and iterative box refinement.
+//!
+//! The paper gives the transformer no equation of its own (the attention is Deformable DETR's).
+//! Fig. 3's boxes:
+//! - encoder — [`encoder::DeformableEncoder::forward`], over the levels that the DynamicSSM
+//!   block (Fig. 4, "integrated into a standard DAB encoder") has refined;
+//! - decoder, fed the concatenated FlexiTrack and learnable instances, giving the proposals
+//!   `D^F` and `D^L` — [`decoder::DeformableDecoder::forward`], its layers
+//!   [`decoder::DecoderLayer::forward`] with the feed-forward sub-layer [`ffn::FeedForward`],
+//!   and after each layer the prediction heads of [`heads`].
 
 pub mod decoder;
 pub mod deformable_attention;
 pub mod encoder;
+pub mod ffn;
 pub mod heads;
 pub mod position;
 pub mod sampling;
 
-pub use decoder::{
-    DecoderLayer, DecoderOutput, DeformableDecoder, DeformableDecoderConfig, LayerPrediction,
-};
-pub use deformable_attention::{
-    MultiScaleDeformableAttention, MultiScaleDeformableAttentionConfig, Reference,
-};
-pub use encoder::{DeformableEncoder, DeformableEncoderConfig, EncoderLayer, EncoderMemory};
-pub use heads::{FeedForward, FeedForwardConfig};
-pub use position::{sine_box_embedding, sine_position_map};
-pub use sampling::{LevelShapes, sample_levels};
+pub use decoder::{DeformableDecoder, DeformableDecoderConfig};
+pub use encoder::{DeformableEncoder, DeformableEncoderConfig, EncoderMemory};
+pub use heads::LayerPrediction;
 
 /// Errors of the transformer modules: invalid configurations and inputs whose shapes do not
 /// match the configuration or each other.
