@@ -1,0 +1,237 @@
+//! Setting a run up: the network, optimizer and state it starts from (fresh, resumed, from
+//! `--init` or from backbone weights), its folder, data, clip loader and logs.
+
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::optim::Optimizer;
+use burn::tensor::backend::AutodiffBackend;
+use omnitrack_data::clip::ClipLoader;
+use omnitrack_model::backbone::TorchvisionLoad;
+use omnitrack_model::omnitrack::{OmniTrack, OmniTrackConfig};
+use omnitrack_model::ops::TrackerBackend;
+
+use super::Trainer;
+use super::run::TRAIN_COLUMNS;
+use crate::checkpoint::{self, NonFiniteCounters, TrainState};
+use crate::config::{Budget, TrainConfig};
+use crate::data::RunData;
+use crate::log::{CsvLog, VALIDATION_COLUMNS};
+use crate::optim::TrainOptimizer;
+use crate::schedule::Schedule;
+use crate::{Result, TrainError};
+
+/// The network, optimizer and state a run starts from.
+struct Start<B: AutodiffBackend> {
+    model: OmniTrack<B>,
+    optim: TrainOptimizer<B>,
+    state: TrainState,
+    /// What loading the backbone weights did, if they were loaded.
+    backbone_load: Option<TorchvisionLoad>,
+}
+
+impl<B> Trainer<B>
+where
+    B: AutodiffBackend + TrackerBackend,
+    B::InnerBackend: TrackerBackend,
+{
+    /// Starts a new run in `run_dir`, or resumes the one there.
+    pub fn new(
+        config: TrainConfig,
+        run_dir: &Path,
+        resume: bool,
+        device: B::Device,
+    ) -> Result<Self> {
+        let start = starting_point::<B>(&config, run_dir, resume, &device)?;
+        // After the checks above, so that a refused start leaves no empty run folder.
+        let data = prepare_run_folder(&config, run_dir)?;
+        let mut state = start.state;
+        let loader = clip_loader(&config, &data, &state)?;
+        let (train_log, val_log) = open_logs(run_dir, resume, state.step)?;
+        let seconds_before = earlier_seconds(&state);
+        if resume {
+            // The budget (and the other flags a resume may change) hold for the rest of the
+            // run, so a later resume without them goes on with them.
+            state.config = config_json(&config)?;
+        }
+        let resumed_at = resume.then_some(state.step);
+        let mut trainer = Self {
+            config,
+            device,
+            run_dir: run_dir.to_path_buf(),
+            model: start.model,
+            optim: start.optim,
+            state,
+            data,
+            loader,
+            train_log,
+            val_log,
+            started: Instant::now(),
+            seconds_before,
+            resumed_at,
+            last_validation: None,
+            backbone_load: start.backbone_load,
+        };
+        trainer.fit_schedule()?;
+        Ok(trainer)
+    }
+}
+
+/// The seeded fresh network, optimizer and state, replaced by the checkpoint's when resuming;
+/// a new run takes its network from `--init` or its backbone from torchvision weights.
+fn starting_point<B>(
+    config: &TrainConfig,
+    run_dir: &Path,
+    resume: bool,
+    device: &B::Device,
+) -> Result<Start<B>>
+where
+    B: AutodiffBackend + TrackerBackend,
+{
+    B::seed(device, config.seed);
+    let mut model = config.model.init::<B>(device)?;
+    let mut optim = config.optim.init::<B>();
+    let mut state = fresh_state(config)?;
+    let mut backbone_load = None;
+    if resume {
+        let loaded =
+            checkpoint::load::<B, OmniTrack<B>, TrainOptimizer<B>>(run_dir, &model, device)?;
+        model = model.load_record(loaded.model);
+        optim = optim.load_record(loaded.optimizer);
+        state = loaded.state;
+    } else if let Some(init) = &config.init {
+        let record = init_network::<B>(config, init, &model, device)?;
+        model = model.load_record(record);
+    } else if let Some(weights) = &config.backbone_weights {
+        backbone_load = Some(load_backbone(&mut model, &weights.path)?);
+    }
+    Ok(Start {
+        model,
+        optim,
+        state,
+        backbone_load,
+    })
+}
+
+/// Makes `run_dir` and prepares the run's data in it. A folder made here goes again when its
+/// data are refused, so that a refused start leaves nothing behind.
+fn prepare_run_folder(config: &TrainConfig, run_dir: &Path) -> Result<RunData> {
+    let new_folder = !run_dir.exists();
+    std::fs::create_dir_all(run_dir).map_err(|e| TrainError::io(run_dir, e))?;
+    RunData::prepare(&config.data, config.skip_bad_frames, run_dir).inspect_err(|_| {
+        if new_folder {
+            let _ = std::fs::remove_dir_all(run_dir);
+        }
+    })
+}
+
+/// The training clip loader, at the position `state` records.
+fn clip_loader(config: &TrainConfig, data: &RunData, state: &TrainState) -> Result<ClipLoader> {
+    Ok(ClipLoader::new(
+        Arc::new(data.train.clone()),
+        &config.clip_config(),
+        sampler_position(state),
+    )?)
+}
+
+/// Wall-clock seconds of the invocations before this one, as the checkpoint recorded them.
+fn earlier_seconds(state: &TrainState) -> f64 {
+    state
+        .config
+        .get("seconds")
+        .and_then(|v| v.as_f64())
+        .unwrap_or(0.0)
+}
+
+fn fresh_state(config: &TrainConfig) -> Result<TrainState> {
+    let total = match config.budget {
+        Budget::Steps(n) => n.max(1),
+        // Refitted after the probe steps.
+        Budget::Minutes(_) => 100_000,
+        // Fitted to the data's size once it is loaded.
+        Budget::Epochs(_) => 1,
+    };
+    Ok(TrainState {
+        step: 0,
+        epoch: 0,
+        rng_state: vec![config.seed],
+        sampler: serde_json::json!({ "position": 0 }),
+        schedule: Schedule::new(config.schedule, total)?,
+        non_finite: NonFiniteCounters::default(),
+        config: config_json(config)?,
+        best: None,
+    })
+}
+
+/// The run configuration as `state.json` records it.
+fn config_json(config: &TrainConfig) -> Result<serde_json::Value> {
+    serde_json::to_value(config).map_err(|e| TrainError::InvalidInput(e.to_string()))
+}
+
+/// The network of the checkpoint folder `init`, which must have the run's architecture (that
+/// of `model`, freshly initialised).
+fn init_network<B: AutodiffBackend + TrackerBackend>(
+    config: &TrainConfig,
+    init: &Path,
+    model: &OmniTrack<B>,
+    device: &B::Device,
+) -> Result<<OmniTrack<B> as Module<B>>::Record> {
+    let source = checkpoint::read_state(&init.join(checkpoint::STATE_FILE))?;
+    let theirs = source.config.get("model").cloned().unwrap_or_default();
+    let theirs: OmniTrackConfig = serde_json::from_value(theirs).map_err(|e| {
+        TrainError::InvalidInput(format!(
+            "{}: the network configuration in its {} cannot be read: {e}",
+            init.display(),
+            checkpoint::STATE_FILE
+        ))
+    })?;
+    // Compared as JSON: fields added since the checkpoint was written take their defaults.
+    if serde_json::to_value(&theirs).ok() != serde_json::to_value(&config.model).ok() {
+        let preset = source.config.get("preset").and_then(|p| p.as_str());
+        return Err(TrainError::InvalidInput(format!(
+            "{}: its network ({} preset) differs from this run's ({} preset); pass the \
+             --preset and ablation flags it was trained with",
+            init.display(),
+            preset.unwrap_or("unknown"),
+            config.preset,
+        )));
+    }
+    checkpoint::load_network::<B, OmniTrack<B>>(init, model, device)
+}
+
+/// Loads torchvision weights into `model`'s backbone. Out of line: the backbone it moves
+/// would otherwise enlarge `Trainer::new`'s frame past a test thread's stack in debug builds.
+#[inline(never)]
+fn load_backbone<B: AutodiffBackend>(
+    model: &mut OmniTrack<B>,
+    path: &Path,
+) -> Result<TorchvisionLoad> {
+    let (backbone, report) = model.backbone.clone().load_torchvision(path)?;
+    model.backbone = backbone;
+    Ok(report)
+}
+
+fn sampler_position(state: &TrainState) -> u64 {
+    state
+        .sampler
+        .get("position")
+        .and_then(|v| v.as_u64())
+        .unwrap_or(0)
+}
+
+fn open_logs(run_dir: &Path, resume: bool, step: u64) -> Result<(CsvLog, CsvLog)> {
+    let train = run_dir.join("train.csv");
+    let val = run_dir.join("val.csv");
+    if resume {
+        // Rows of steps after the checkpoint are redone; validation rows at the checkpoint's step stay.
+        let train_log = CsvLog::resume(&train, &TRAIN_COLUMNS, step.saturating_sub(1))?;
+        Ok((train_log, CsvLog::resume(&val, &VALIDATION_COLUMNS, step)?))
+    } else {
+        Ok((
+            CsvLog::create(&train, &TRAIN_COLUMNS)?,
+            CsvLog::create(&val, &VALIDATION_COLUMNS)?,
+        ))
+    }
+}

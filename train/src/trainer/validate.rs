@@ -1,0 +1,112 @@
+//! Validation during training: the BatchNorm statistics re-estimated, the held-out sequences
+//! tracked and scored, the best network kept, and the curves redrawn.
+
+use burn::module::AutodiffModule;
+use burn::tensor::backend::AutodiffBackend;
+use omnitrack_infer::Mode;
+use omnitrack_model::backbone::precise_stats::recalibrate;
+use omnitrack_model::ops::TrackerBackend;
+
+use super::{Progress, Trainer};
+use crate::Result;
+use crate::checkpoint::{self, BestValidation};
+use crate::log::{LogTable, ValidationMetrics};
+use crate::plot::{Curves, plot_curves};
+use crate::step::image_tensor;
+use crate::validation::validate;
+
+impl<B> Trainer<B>
+where
+    B: AutodiffBackend + TrackerBackend,
+    B::InnerBackend: TrackerBackend,
+{
+    /// Re-estimates the backbone's BatchNorm statistics on evenly spread training frames. A
+    /// frame that cannot be read is left out with a notice naming the first such file: the
+    /// other frames still give a valid estimate, and none at all leaves the running averages.
+    fn recalibrate_norms(&mut self, progress: &mut dyn Progress) {
+        let clip = self.config.clip_config();
+        let (h, w) = (clip.input_height, clip.input_width);
+        let (mut unread, mut first) = (0usize, None);
+        let frames = self
+            .data
+            .calibration_frames(self.config.bn_calibration_frames, &clip)
+            .filter_map(
+                |f| match f.and_then(|f| image_tensor::<B>(&f, h, w, &self.device)) {
+                    Ok(t) => Some(t),
+                    Err(e) => {
+                        unread += 1;
+                        first.get_or_insert(e);
+                        None
+                    }
+                },
+            );
+        let used = recalibrate(&mut self.model.backbone, frames);
+        if let Some(e) = first {
+            progress.note(&format!(
+                "BatchNorm statistics re-estimated on {used} frames; {unread} that could not be \
+                 read were left out, the first: {e}"
+            ));
+        }
+    }
+
+    pub(super) fn validate(&mut self, progress: &mut dyn Progress) -> Result<()> {
+        self.recalibrate_norms(progress);
+        if self.data.val.is_empty() {
+            return Ok(());
+        }
+        let out = self
+            .run_dir
+            .join("val")
+            .join(format!("step-{:07}", self.state.step));
+        let summary = match validate(
+            self.model.valid(),
+            self.config.extend_fraction,
+            &self.device,
+            &self.data,
+            Mode::Auto,
+            &out,
+        ) {
+            Ok(summary) => summary,
+            // A failed validation costs its figures, never the run.
+            Err(e) => {
+                progress.note(&format!(
+                    "validation at step {} failed, training goes on: {e}",
+                    self.state.step
+                ));
+                return Ok(());
+            }
+        };
+        let metrics = ValidationMetrics {
+            hota: summary.hota,
+            deta: summary.det_a,
+            assa: summary.ass_a,
+            idf1: summary.idf1,
+            mota: summary.mota,
+        };
+        self.val_log.append(self.state.step, &metrics.values())?;
+        self.last_validation = Some((self.state.step, metrics));
+        // Ties go to the later network: it has trained longer for the same score.
+        if self.state.best.is_none_or(|b| metrics.hota >= b.hota) {
+            self.state.best = Some(BestValidation {
+                step: self.state.step,
+                hota: metrics.hota,
+            });
+            checkpoint::save_best::<B, _>(&self.run_dir, &self.model, &self.state)?;
+        }
+        progress.validated(self.state.step, &metrics);
+        self.plot()
+    }
+
+    fn plot(&self) -> Result<()> {
+        let train = LogTable::read(self.train_log.path())?;
+        let validation = LogTable::read(self.val_log.path())?;
+        plot_curves(
+            &self.run_dir.join("curves.svg"),
+            Curves {
+                train: &train,
+                loss_column: "loss",
+                validation: &validation,
+            },
+        )
+    }
+}
