@@ -62,6 +62,18 @@ pub enum TrainError {
         /// What is wrong with the line.
         message: String,
     },
+    /// A `state.json` of a format newer than this version reads.
+    #[error(
+        "{}: format version {version} is newer than this train reads ({})",
+        path.display(),
+        checkpoint::STATE_VERSION
+    )]
+    StateVersion {
+        /// The `state.json`.
+        path: PathBuf,
+        /// The version it records.
+        version: u32,
+    },
     /// A run directory holds no complete checkpoint.
     #[error("{}: no checkpoint (neither checkpoint/ nor checkpoint.prev/)", .0.display())]
     NoCheckpoint(PathBuf),

@@ -371,13 +371,7 @@ fn resumed(cli: &Cli) -> Result<(PathBuf, TrainConfig)> {
         None => latest_run(Path::new(RUNS_DIR))?,
     };
     let state_path = run_dir.join(CHECKPOINT_DIR).join("state.json");
-    let state = read_state(&state_path)?;
-    let mut config: TrainConfig = serde_json::from_value(state.config).with_context(|| {
-        format!(
-            "{}: the run configuration cannot be read",
-            state_path.display()
-        )
-    })?;
+    let mut config = read_state(&state_path)?.config;
     NetworkChange::check_kept(&network_changes(cli), &config.model)
         .with_context(|| format!("cannot resume {}", run_dir.display()))?;
     apply_run_flags(cli, &mut config);

@@ -91,7 +91,7 @@ fn a_run_resumed_with_more_steps_decays_to_its_new_end() {
     assert_eq!(second.steps, 10);
     // A later resume without a budget goes on with this one.
     let state = checkpoint::read_state(&dir.path().join(CHECKPOINT_DIR).join(STATE_FILE)).unwrap();
-    assert_eq!(state.config["budget"], serde_json::json!({"Steps": 10}));
+    assert_eq!(state.config.budget, Budget::Steps(10));
     let (from, part) = second.since_resume.unwrap();
     assert_eq!((from, part.steps), (4, 6));
     assert!(second.seconds > part.seconds, "{second:?}");

@@ -134,7 +134,7 @@ where
             self.state.non_finite.consecutive += 1;
         }
         self.state.step += 1;
-        self.state.sampler = serde_json::json!({ "position": self.loader.position() });
+        self.state.sampler.position = self.loader.position();
         let seconds = t0.elapsed().as_secs_f64();
         self.train_log
             .append(step, &log_row(lr, &stats, grad_norm, seconds))?;
@@ -197,7 +197,7 @@ where
     }
 
     fn save(&mut self) -> Result<()> {
-        self.state.config["seconds"] = serde_json::json!(self.elapsed());
+        self.state.seconds = self.elapsed();
         checkpoint::save::<B, _, _>(&self.run_dir, &self.model, &self.optim, &self.state)?;
         Ok(())
     }

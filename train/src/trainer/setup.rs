@@ -10,12 +10,12 @@ use burn::optim::Optimizer;
 use burn::tensor::backend::AutodiffBackend;
 use omnitrack_data::clip::ClipLoader;
 use omnitrack_model::backbone::TorchvisionLoad;
-use omnitrack_model::omnitrack::{OmniTrack, OmniTrackConfig};
+use omnitrack_model::omnitrack::OmniTrack;
 use omnitrack_model::ops::TrackerBackend;
 
 use super::Trainer;
 use super::run::TRAIN_COLUMNS;
-use crate::checkpoint::{self, NonFiniteCounters, TrainState};
+use crate::checkpoint::{self, NonFiniteCounters, SamplerState, TrainState};
 use crate::config::{Budget, TrainConfig};
 use crate::data::RunData;
 use crate::log::{CsvLog, VALIDATION_COLUMNS};
@@ -50,11 +50,11 @@ where
         let mut state = start.state;
         let loader = clip_loader(&config, &data, &state)?;
         let (train_log, val_log) = open_logs(run_dir, resume, state.step)?;
-        let seconds_before = earlier_seconds(&state);
+        let seconds_before = state.seconds;
         if resume {
             // The budget (and the other flags a resume may change) hold for the rest of the
             // run, so a later resume without them goes on with them.
-            state.config = config_json(&config)?;
+            state.config = config.clone();
         }
         let resumed_at = resume.then_some(state.step);
         let mut trainer = Self {
@@ -132,17 +132,8 @@ fn clip_loader(config: &TrainConfig, data: &RunData, state: &TrainState) -> Resu
     Ok(ClipLoader::new(
         Arc::new(data.train.clone()),
         &config.clip_config(),
-        sampler_position(state),
+        state.sampler.position,
     )?)
-}
-
-/// Wall-clock seconds of the invocations before this one, as the checkpoint recorded them.
-fn earlier_seconds(state: &TrainState) -> f64 {
-    state
-        .config
-        .get("seconds")
-        .and_then(|v| v.as_f64())
-        .unwrap_or(0.0)
 }
 
 fn fresh_state(config: &TrainConfig) -> Result<TrainState> {
@@ -155,19 +146,13 @@ fn fresh_state(config: &TrainConfig) -> Result<TrainState> {
     };
     Ok(TrainState {
         step: 0,
-        epoch: 0,
-        rng_state: vec![config.seed],
-        sampler: serde_json::json!({ "position": 0 }),
+        sampler: SamplerState::default(),
         schedule: Schedule::new(config.schedule, total)?,
         non_finite: NonFiniteCounters::default(),
-        config: config_json(config)?,
+        config: config.clone(),
+        seconds: 0.0,
         best: None,
     })
-}
-
-/// The run configuration as `state.json` records it.
-fn config_json(config: &TrainConfig) -> Result<serde_json::Value> {
-    serde_json::to_value(config).map_err(|e| TrainError::InvalidInput(e.to_string()))
 }
 
 /// The network of the checkpoint folder `init`, which must have the run's architecture (that
@@ -179,22 +164,15 @@ fn init_network<B: AutodiffBackend + TrackerBackend>(
     device: &B::Device,
 ) -> Result<<OmniTrack<B> as Module<B>>::Record> {
     let source = checkpoint::read_state(&init.join(checkpoint::STATE_FILE))?;
-    let theirs = source.config.get("model").cloned().unwrap_or_default();
-    let theirs: OmniTrackConfig = serde_json::from_value(theirs).map_err(|e| {
-        TrainError::InvalidInput(format!(
-            "{}: the network configuration in its {} cannot be read: {e}",
-            init.display(),
-            checkpoint::STATE_FILE
-        ))
-    })?;
-    // Compared as JSON: fields added since the checkpoint was written take their defaults.
-    if serde_json::to_value(&theirs).ok() != serde_json::to_value(&config.model).ok() {
-        let preset = source.config.get("preset").and_then(|p| p.as_str());
+    // Compared as JSON (the configuration has no `PartialEq`); fields added since the
+    // checkpoint was written have taken their defaults when it was read.
+    let theirs = serde_json::to_value(&source.config.model).ok();
+    if theirs != serde_json::to_value(&config.model).ok() {
         return Err(TrainError::InvalidInput(format!(
             "{}: its network ({} preset) differs from this run's ({} preset); pass the \
              --preset and ablation flags it was trained with",
             init.display(),
-            preset.unwrap_or("unknown"),
+            source.config.preset,
             config.preset,
         )));
     }
@@ -211,14 +189,6 @@ fn load_backbone<B: AutodiffBackend>(
     let (backbone, report) = model.backbone.clone().load_torchvision(path)?;
     model.backbone = backbone;
     Ok(report)
-}
-
-fn sampler_position(state: &TrainState) -> u64 {
-    state
-        .sampler
-        .get("position")
-        .and_then(|v| v.as_u64())
-        .unwrap_or(0)
 }
 
 fn open_logs(run_dir: &Path, resume: bool, step: u64) -> Result<(CsvLog, CsvLog)> {

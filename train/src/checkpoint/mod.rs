@@ -9,12 +9,15 @@
 //! [`save_best`] writes `<run>/best/` the same way: the network and `state.json` of the
 //! validation with the highest HOTA so far, for inference (it has no optimizer state).
 //!
-//! `state.json` also records a content hash of each record file beside it (`hashes`, see
-//! [`omnitrack_model::record_hash`]); loading refuses a file that differs from its hash, naming
-//! it. Checkpoints written before the hashes were recorded load unchecked.
+//! `state.json` ([`state`]) also records a content hash of each record file beside it
+//! (`hashes`, see [`omnitrack_model::record_hash`]); loading refuses a file that differs from its
+//! hash, naming it. Checkpoints written before the hashes were recorded load unchecked.
+
+mod state;
+
+pub use state::{BestValidation, NonFiniteCounters, STATE_VERSION, SamplerState, TrainState};
 
 use crate::durable::{sync_dir, write_synced};
-use crate::schedule::Schedule;
 use crate::{Result, TrainError};
 use burn::module::{AutodiffModule, Module};
 use burn::optim::Optimizer;
@@ -22,7 +25,6 @@ use burn::record::{FullPrecisionSettings, NamedMpkBytesRecorder, Record, Recorde
 use burn::tensor::backend::AutodiffBackend;
 use omnitrack_model::record_hash::{RecordHashes, read_record_file};
 use omnitrack_model::record_layout::{decode_fitting_record, load_error_message};
-use serde::{Deserialize, Serialize};
 use std::fs;
 use std::path::{Path, PathBuf};
 
@@ -40,61 +42,6 @@ const OPTIMIZER_FILE: &str = "optimizer.mpk";
 pub const STATE_FILE: &str = "state.json";
 
 type Bytes = NamedMpkBytesRecorder<FullPrecisionSettings>;
-
-/// Counters of skipped steps whose loss was NaN or infinite.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub struct NonFiniteCounters {
-    /// Skipped steps over the whole run.
-    pub total: u64,
-    /// Skipped steps since the last finite one.
-    pub consecutive: u64,
-}
-
-/// Everything besides the network and optimizer needed to continue a run exactly.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TrainState {
-    /// Number of optimizer steps done.
-    pub step: u64,
-    /// Current epoch (passes over the clip sampler).
-    pub epoch: u64,
-    /// State words of the training random-number generator.
-    pub rng_state: Vec<u64>,
-    /// The clip sampler's position, in whatever form the sampler serialises to.
-    pub sampler: serde_json::Value,
-    /// The learning-rate schedule.
-    pub schedule: Schedule,
-    /// Non-finite loss counters.
-    pub non_finite: NonFiniteCounters,
-    /// The run's full configuration.
-    pub config: serde_json::Value,
-    /// The validation with the highest HOTA so far (its network is in `best/`).
-    #[serde(default)]
-    pub best: Option<BestValidation>,
-}
-
-/// A `state.json` as written: the state and the hashes of the record files beside it.
-#[derive(Serialize)]
-struct StateFile<'a> {
-    #[serde(flatten)]
-    state: &'a TrainState,
-    hashes: RecordHashes,
-}
-
-/// The hashes of a `state.json`; `None` in one written before they were recorded.
-#[derive(Deserialize)]
-struct SavedHashes {
-    #[serde(default)]
-    hashes: Option<RecordHashes>,
-}
-
-/// The step and HOTA of the best validation.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct BestValidation {
-    /// Step of the validation.
-    pub step: u64,
-    /// Its HOTA in `[0, 1]`.
-    pub hota: f64,
-}
 
 /// Records and state read back from a checkpoint.
 #[derive(Debug)]
@@ -149,12 +96,7 @@ fn fresh_dir(dir: &Path) -> Result<PathBuf> {
 
 fn write_state(dir: &Path, state: &TrainState, hashes: RecordHashes) -> Result<()> {
     let state_path = dir.join(STATE_FILE);
-    let json =
-        serde_json::to_vec_pretty(&StateFile { state, hashes }).map_err(|e| TrainError::Json {
-            path: state_path.clone(),
-            error: e,
-        })?;
-    write_synced(&state_path, &json)?;
+    write_synced(&state_path, &state::to_json(&state_path, state, hashes)?)?;
     sync_dir(dir)
 }
 
@@ -216,7 +158,7 @@ where
     read_network::<B, _>(dir, hashes.as_ref(), model, device)
 }
 
-/// Reads and parses a `state.json`.
+/// Reads and parses a `state.json` of any format version.
 pub fn read_state(path: &Path) -> Result<TrainState> {
     read_state_and_hashes(path).map(|(state, _)| state)
 }
@@ -224,13 +166,7 @@ pub fn read_state(path: &Path) -> Result<TrainState> {
 /// A `state.json`'s state and the hashes of its record files, if it records them.
 fn read_state_and_hashes(path: &Path) -> Result<(TrainState, Option<RecordHashes>)> {
     let text = omnitrack_data::text::read_text(path)?;
-    let json = |error| TrainError::Json {
-        path: path.to_path_buf(),
-        error,
-    };
-    let state = serde_json::from_str(&text).map_err(json)?;
-    let saved: SavedHashes = serde_json::from_str(&text).map_err(json)?;
-    Ok((state, saved.hashes))
+    state::parse(path, &text)
 }
 
 /// Encodes `record` into `path`; returns the bytes written.
@@ -276,12 +212,15 @@ fn read_record<B: AutodiffBackend, R: Record<B>>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::schedule::ScheduleConfig;
+    use crate::config::TrainConfig;
+    use crate::schedule::{Schedule, ScheduleConfig};
     use burn::backend::{Autodiff, NdArray};
     use burn::nn::{Linear, LinearConfig};
     use burn::optim::adaptor::OptimizerAdaptor;
     use burn::optim::{AdamW, AdamWConfig, GradientsParams};
     use burn::tensor::Tensor;
+    use omnitrack_model::omnitrack::OmniTrackConfig;
+    use omnitrack_model::preset::Preset;
 
     type B = Autodiff<NdArray<f32>>;
     type Opt = OptimizerAdaptor<AdamW, Linear<B>, B>;
@@ -295,14 +234,18 @@ mod tests {
         };
         TrainState {
             step,
-            epoch: 0,
-            rng_state: vec![7, 11],
-            sampler: serde_json::json!({"cursor": step}),
+            sampler: SamplerState { position: 2 * step },
             schedule: Schedule::new(config, 6).unwrap(),
             non_finite: NonFiniteCounters::default(),
-            config: serde_json::json!({"preset": "test"}),
+            config: TrainConfig::for_preset(Preset::Tiny),
+            seconds: 1.5 * step as f64,
             best: None,
         }
+    }
+
+    /// A state as JSON, to compare states (the network configuration has no `PartialEq`).
+    fn json(state: &TrainState) -> serde_json::Value {
+        serde_json::to_value(state).unwrap()
     }
 
     fn optimizer() -> Opt {
@@ -367,7 +310,7 @@ mod tests {
 
         let shape = LinearConfig::new(3, 2).init::<B>(&device);
         let loaded = load::<B, Linear<B>, Opt>(run.path(), &shape, &device).unwrap();
-        assert_eq!(loaded.state, state(3));
+        assert_eq!(json(&loaded.state), json(&state(3)));
         let fresh = LinearConfig::new(3, 2)
             .init::<B>(&device)
             .load_record(loaded.model);
@@ -386,9 +329,9 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join(STATE_FILE);
         let s = state(4);
-        let json = serde_json::to_string(&s).unwrap();
-        fs::write(&path, format!("\u{feff}{json}")).unwrap();
-        assert_eq!(read_state(&path).unwrap(), s);
+        let text = serde_json::to_string(&s).unwrap();
+        fs::write(&path, format!("\u{feff}{text}")).unwrap();
+        assert_eq!(json(&read_state(&path).unwrap()), json(&s));
     }
 
     #[test]
@@ -403,17 +346,102 @@ mod tests {
         assert!(dir.join(MODEL_FILE).is_file() && !dir.join(OPTIMIZER_FILE).exists());
         assert!(!run.path().join(BEST_TMP_DIR).exists());
         assert!(!run.path().join(BEST_PREV_DIR).exists());
-        assert_eq!(read_state(&dir.join(STATE_FILE)).unwrap(), s);
+        assert_eq!(json(&read_state(&dir.join(STATE_FILE)).unwrap()), json(&s));
         // It is not a checkpoint to resume from.
         assert!(load_state(run.path()).is_err());
     }
 
     #[test]
     fn states_written_before_best_was_recorded_still_load() {
-        let mut json = serde_json::to_value(state(2)).unwrap();
-        json.as_object_mut().unwrap().remove("best");
-        let back: TrainState = serde_json::from_value(json).unwrap();
-        assert_eq!(back, state(2));
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(STATE_FILE);
+        let mut saved = json(&state(2));
+        saved.as_object_mut().unwrap().remove("best");
+        fs::write(&path, saved.to_string()).unwrap();
+        assert_eq!(json(&read_state(&path).unwrap()), json(&state(2)));
+    }
+
+    #[test]
+    fn a_state_round_trips_through_its_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut s = state(7);
+        s.best = Some(BestValidation {
+            step: 6,
+            hota: 0.25,
+        });
+        s.non_finite = NonFiniteCounters {
+            total: 3,
+            consecutive: 1,
+        };
+        let hashes = RecordHashes::of(&[(MODEL_FILE, b"network")]);
+        write_state(dir.path(), &s, hashes.clone()).unwrap();
+        let path = dir.path().join(STATE_FILE);
+        let written: serde_json::Value = serde_json::from_slice(&fs::read(&path).unwrap()).unwrap();
+        assert_eq!(written["version"], STATE_VERSION);
+        let (back, read_hashes) = read_state_and_hashes(&path).unwrap();
+        assert_eq!(json(&back), json(&s));
+        assert_eq!(read_hashes, Some(hashes));
+    }
+
+    /// The shipped checkpoint's `state.json` is of the first format: its elapsed seconds are
+    /// inside `config`, with the unused `epoch` and `rng_state` beside them.
+    #[test]
+    fn the_shipped_checkpoint_state_loads_through_the_migration() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../checkpoints/small-synth");
+        for path in [
+            root.join(STATE_FILE),
+            root.join("long-run").join(STATE_FILE),
+        ] {
+            let text = fs::read_to_string(&path).unwrap();
+            let raw: serde_json::Value = serde_json::from_str(&text).unwrap();
+            assert!(raw.get("version").is_none(), "{}", path.display());
+            let (state, hashes) = read_state_and_hashes(&path).unwrap();
+            assert_eq!(state.step, raw["step"].as_u64().unwrap());
+            assert_eq!(
+                state.sampler.position,
+                raw["sampler"]["position"].as_u64().unwrap()
+            );
+            assert_eq!(state.seconds, raw["config"]["seconds"].as_f64().unwrap());
+            assert_eq!(state.config.preset, "small");
+            // As `infer` reads it (fields added since take their defaults in both).
+            let model: OmniTrackConfig =
+                serde_json::from_value(raw["config"]["model"].clone()).unwrap();
+            assert_eq!(
+                serde_json::to_value(&state.config.model).unwrap(),
+                serde_json::to_value(&model).unwrap()
+            );
+            assert_eq!(hashes, None, "it was written before the hashes");
+            // Saved again, it is of the current format and reads back the same.
+            let dir = tempfile::tempdir().unwrap();
+            write_state(dir.path(), &state, RecordHashes::of(&[])).unwrap();
+            let again = read_state(&dir.path().join(STATE_FILE)).unwrap();
+            assert_eq!(json(&again), json(&state));
+        }
+        let shipped = read_state(&root.join(STATE_FILE)).unwrap();
+        assert_eq!(shipped.step, 1620);
+        assert_eq!(shipped.seconds, 1499.205811861);
+        assert_eq!(
+            shipped.best,
+            Some(BestValidation {
+                step: 1620,
+                hota: 0.6431789033308211
+            })
+        );
+    }
+
+    #[test]
+    fn a_state_of_a_newer_format_is_refused_naming_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(STATE_FILE);
+        let mut saved = json(&state(1));
+        saved["version"] = serde_json::json!(STATE_VERSION + 1);
+        fs::write(&path, saved.to_string()).unwrap();
+        let err = read_state(&path).unwrap_err();
+        assert!(matches!(err, TrainError::StateVersion { .. }), "{err}");
+        assert!(
+            err.to_string().contains(&path.display().to_string()),
+            "{err}"
+        );
     }
 
     fn saved_run() -> tempfile::TempDir {
