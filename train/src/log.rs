@@ -5,7 +5,6 @@
 use crate::durable::replace_file;
 use crate::{Result, TrainError};
 use std::fs::{File, OpenOptions};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// Columns of the validation log, after `step`.
@@ -55,15 +54,22 @@ impl LogTable {
     /// Reads a log written by [`CsvLog`]; malformed lines are errors naming file and line.
     pub fn read(path: &Path) -> Result<Self> {
         let text = omnitrack_data::text::read_text(path)?;
-        let mut lines = text.lines();
-        let header = lines
+        let mut reader = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .flexible(true)
+            .trim(csv::Trim::All)
+            .from_reader(text.as_bytes());
+        let mut records = reader.records();
+        let header = records
             .next()
-            .ok_or_else(|| csv_error(path, 1, "empty file, no header"))?;
-        let columns = parse_header(path, header)?;
-        let rows = lines
-            .enumerate()
-            .filter(|(_, l)| !l.trim().is_empty())
-            .map(|(i, l)| parse_row(path, i + 2, l, columns.len()))
+            .ok_or_else(|| csv_error(path, 1, "empty file, no header"))?
+            .map_err(|e| from_csv(path, e))?;
+        let columns = parse_header(path, &header)?;
+        let rows = records
+            .map(|record| {
+                let record = record.map_err(|e| from_csv(path, e))?;
+                parse_row(path, &record, columns.len())
+            })
             .collect::<Result<_>>()?;
         Ok(LogTable { columns, rows })
     }
@@ -80,12 +86,17 @@ impl LogTable {
         )
     }
 
-    fn to_csv(&self) -> String {
-        let mut out = header_line(&self.columns);
+    /// The log's bytes, as [`CsvLog`] writes them.
+    fn to_csv(&self, path: &Path) -> Result<Vec<u8>> {
+        let mut out = csv::Writer::from_writer(Vec::new());
+        out.write_record(header_fields(&self.columns))
+            .map_err(|e| from_csv(path, e))?;
         for row in &self.rows {
-            out.push_str(&row_line(row.step, &row.values));
+            out.write_record(row_fields(row.step, &row.values))
+                .map_err(|e| from_csv(path, e))?;
         }
-        out
+        out.into_inner()
+            .map_err(|e| TrainError::io(path, e.into_error()))
     }
 }
 
@@ -93,15 +104,18 @@ impl LogTable {
 #[derive(Debug)]
 pub struct CsvLog {
     path: PathBuf,
-    file: File,
+    file: csv::Writer<File>,
     columns: usize,
 }
 
 impl CsvLog {
     /// Starts a new log at `path` (replacing any file there) with header `step,<columns>`.
     pub fn create(path: &Path, columns: &[&str]) -> Result<Self> {
-        let columns: Vec<String> = columns.iter().map(|c| c.to_string()).collect();
-        replace_file(path, header_line(&columns).as_bytes())?;
+        let table = LogTable {
+            columns: columns.iter().map(|c| c.to_string()).collect(),
+            rows: Vec::new(),
+        };
+        replace_file(path, &table.to_csv(path)?)?;
         Self::open_append(path, columns.len())
     }
 
@@ -120,7 +134,7 @@ impl CsvLog {
             return Err(csv_error(path, 1, &message));
         }
         table.rows.retain(|r| r.step <= step);
-        replace_file(path, table.to_csv().as_bytes())?;
+        replace_file(path, &table.to_csv(path)?)?;
         Self::open_append(path, columns.len())
     }
 
@@ -131,7 +145,7 @@ impl CsvLog {
             .map_err(|e| TrainError::io(path, e))?;
         Ok(CsvLog {
             path: path.to_path_buf(),
-            file,
+            file: csv::Writer::from_writer(file),
             columns,
         })
     }
@@ -146,11 +160,10 @@ impl CsvLog {
                 self.columns
             )));
         }
-        let line = row_line(step, values);
         let path = &self.path;
         self.file
-            .write_all(line.as_bytes())
-            .map_err(|e| TrainError::io(path, e))?;
+            .write_record(row_fields(step, values))
+            .map_err(|e| from_csv(path, e))?;
         self.file.flush().map_err(|e| TrainError::io(path, e))
     }
 
@@ -160,36 +173,27 @@ impl CsvLog {
     }
 }
 
-fn header_line(columns: &[String]) -> String {
-    let mut line = String::from("step");
-    for c in columns {
-        line.push(',');
-        line.push_str(c);
-    }
-    line.push('\n');
-    line
+fn header_fields(columns: &[String]) -> impl Iterator<Item = &str> {
+    std::iter::once("step").chain(columns.iter().map(String::as_str))
 }
 
-fn row_line(step: u64, values: &[f64]) -> String {
-    let mut line = step.to_string();
-    for v in values {
-        // `{}` prints the shortest text that parses back to the same f64.
-        line.push_str(&format!(",{v}"));
-    }
-    line.push('\n');
-    line
+/// `step` and the values, each as `{}` prints it: the shortest text that parses back to the
+/// same f64 (the csv crate's own number format would differ from the logs written so far).
+fn row_fields(step: u64, values: &[f64]) -> impl Iterator<Item = String> {
+    std::iter::once(step.to_string()).chain(values.iter().map(f64::to_string))
 }
 
-fn parse_header(path: &Path, header: &str) -> Result<Vec<String>> {
-    let mut names = header.trim_end().split(',');
+fn parse_header(path: &Path, header: &csv::StringRecord) -> Result<Vec<String>> {
+    let mut names = header.iter();
     if names.next() != Some("step") {
         return Err(csv_error(path, 1, "the first column must be `step`"));
     }
     Ok(names.map(str::to_string).collect())
 }
 
-fn parse_row(path: &Path, line_no: usize, line: &str, columns: usize) -> Result<LogRow> {
-    let mut fields = line.trim_end().split(',');
+fn parse_row(path: &Path, record: &csv::StringRecord, columns: usize) -> Result<LogRow> {
+    let line_no = record_line(record);
+    let mut fields = record.iter();
     let step_text = fields.next().unwrap_or_default();
     let step = step_text.parse::<u64>().map_err(|_| {
         csv_error(
@@ -209,6 +213,21 @@ fn parse_row(path: &Path, line_no: usize, line: &str, columns: usize) -> Result<
         return Err(csv_error(path, line_no, &message));
     }
     Ok(LogRow { step, values })
+}
+
+/// The 1-based line a record starts on.
+fn record_line(record: &csv::StringRecord) -> usize {
+    record.position().map_or(0, |p| p.line() as usize)
+}
+
+/// A reader's or writer's error, at the line it names.
+fn from_csv(path: &Path, error: csv::Error) -> TrainError {
+    let line = error.position().map_or(0, |p| p.line() as usize);
+    let message = error.to_string();
+    match error.into_kind() {
+        csv::ErrorKind::Io(error) => TrainError::io(path, error),
+        _ => csv_error(path, line, &message),
+    }
 }
 
 fn csv_error(path: &Path, line: usize, message: &str) -> TrainError {
@@ -287,6 +306,35 @@ mod tests {
         );
         let err = CsvLog::resume(&path, &COLUMNS, 10).unwrap_err();
         assert!(err.to_string().contains("val.csv:1:"), "{err}");
+    }
+
+    #[test]
+    fn header_and_numbers_are_written_as_before() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("train.csv");
+        let mut log = CsvLog::create(&path, &COLUMNS).unwrap();
+        log.append(1, &[1e-4, 2.5, 0.125]).unwrap();
+        log.append(2, &[2e-4, f64::NAN, 1e-10]).unwrap();
+        log.append(30, &[f64::INFINITY, -0.0, 3.0]).unwrap();
+        assert_eq!(
+            fs::read_to_string(&path).unwrap(),
+            "step,lr,loss,loss_class\n1,0.0001,2.5,0.125\n2,0.0002,NaN,0.0000000001\n30,inf,-0,3\n"
+        );
+    }
+
+    #[test]
+    fn the_shipped_logs_are_rewritten_byte_for_byte() {
+        let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../checkpoints/small-synth");
+        let dir = tempfile::tempdir().unwrap();
+        for name in ["train.csv", "val.csv"] {
+            let bytes = fs::read(shipped.join(name)).unwrap();
+            let path = dir.path().join(name);
+            fs::write(&path, &bytes).unwrap();
+            let columns = LogTable::read(&path).unwrap().columns;
+            let columns: Vec<&str> = columns.iter().map(String::as_str).collect();
+            drop(CsvLog::resume(&path, &columns, u64::MAX).unwrap());
+            assert!(fs::read(&path).unwrap() == bytes, "{name} changed");
+        }
     }
 
     #[test]
