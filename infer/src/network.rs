@@ -13,7 +13,7 @@ use burn::tensor::activation::sigmoid;
 use image::RgbImage;
 use omnitrack_data::BBox;
 use omnitrack_data::clip::{AugmentConfig, ClipConfig, prepare_frame};
-use omnitrack_model::feedback::{FeedbackEntry, TrackFeedback};
+use omnitrack_model::feedback::{Carried, FeedbackEntry, FeedbackLoop};
 use omnitrack_model::host;
 use omnitrack_model::instances::TrackQueries;
 use omnitrack_model::omnitrack::{FrameInput, FrameOutput, OmniTrack, OmniTrackConfig};
@@ -64,8 +64,7 @@ pub struct NetworkTracker<B: Backend> {
     model: OmniTrack<B>,
     clip: ClipConfig,
     device: B::Device,
-    feedback: TrackFeedback<B>,
-    frame: u64,
+    feedback: FeedbackLoop<B>,
     width: f64,
     height: f64,
 }
@@ -87,8 +86,7 @@ impl<B: TrackerBackend> NetworkTracker<B> {
             model,
             clip,
             device,
-            feedback: TrackFeedback::default(),
-            frame: 0,
+            feedback: FeedbackLoop::default(),
             width: 0.0,
             height: 0.0,
         }
@@ -105,10 +103,20 @@ impl<B: TrackerBackend> NetworkTracker<B> {
             .map_err(network_error)
     }
 
+    /// The frame's FlexiTrack instances from the live tracklets.
     fn track_queries(&mut self, live: &[LiveTracklet<'_>]) -> Result<Option<TrackQueries<B>>> {
+        let carried = self.carried(live);
+        self.feedback
+            .track_queries(&self.model, carried, false)
+            .map_err(network_error)
+    }
+
+    /// What the live tracklets carry into the frame: their embeddings (observed ones are new
+    /// observations for the memory) and their predicted boxes as anchors; `None` without
+    /// tracklets or FlexiTrack instances.
+    fn carried(&self, live: &[LiveTracklet<'_>]) -> Option<Carried<B>> {
         if live.is_empty() || !self.model.uses_flexitrack() {
-            self.feedback.reset();
-            return Ok(None);
+            return None;
         }
         let d = self.embedding_dim();
         let entries: Vec<FeedbackEntry> = live
@@ -124,17 +132,17 @@ impl<B: TrackerBackend> NetworkTracker<B> {
             .flat_map(|t| embedding_or_zero(t.embedding, d))
             .collect();
         let embeddings = Tensor::from_data(TensorData::new(flat, [live.len(), d]), &self.device);
-        let content = self
-            .feedback
-            .next_contents(self.model.memory.as_ref(), &entries, embeddings, self.frame)
-            .map_err(network_error)?;
         let ext = self.extended_width();
         let anchors: Vec<f32> = live
             .iter()
             .flat_map(|t| normalised(t.anchor, ext, self.width, self.height))
             .collect();
         let anchors = Tensor::from_data(TensorData::new(anchors, [live.len(), 4]), &self.device);
-        Ok(Some(self.model.track_queries(content, anchors, false)))
+        Some(Carried {
+            entries,
+            embeddings,
+            anchors,
+        })
     }
 
     fn outputs(&self, out: &FrameOutput<B>) -> Result<FrameOutputs> {
@@ -163,8 +171,7 @@ impl<B: TrackerBackend> NetworkTracker<B> {
 
 impl<B: TrackerBackend> FrameModel for NetworkTracker<B> {
     fn begin_sequence(&mut self, width: u32, height: u32) -> Result<()> {
-        self.feedback.reset();
-        self.frame = 0;
+        self.feedback.start();
         self.width = f64::from(width);
         self.height = f64::from(height);
         Ok(())
@@ -178,7 +185,7 @@ impl<B: TrackerBackend> FrameModel for NetworkTracker<B> {
             denoising: None,
         };
         let out = self.model.forward(input).map_err(network_error)?;
-        self.frame += 1;
+        self.feedback.next_frame();
         let mut outputs = self.outputs(&out)?;
         if !self.model.uses_flexitrack() {
             outputs.track_outputs = untracked(live, self.embedding_dim());
@@ -187,8 +194,8 @@ impl<B: TrackerBackend> FrameModel for NetworkTracker<B> {
     }
 
     fn skip_frame(&mut self) {
-        // The memory dates what it stores by frame; the tracklets miss this one.
-        self.frame += 1;
+        // The tracklets miss this frame.
+        self.feedback.next_frame();
     }
 
     fn embedding_dim(&self) -> usize {

@@ -1,11 +1,98 @@
-//! The feedback loop between frames (paper Fig. 3): the decoder embeddings of frame t's
+//! The feedback loop between frames (paper Fig. 2 and 3): the decoder embeddings of frame t's
 //! tracklets are written to the ExpertTrack Memory, whose read-out becomes the content of
-//! frame t+1's FlexiTrack instances. One type serves training and inference.
+//! frame t+1's FlexiTrack instances, anchored at the tracklets' boxes.
+//!
+//! [`FeedbackLoop`] owns the loop's state across the frames of a training clip or an inference
+//! sequence: [`FeedbackLoop::start`] at its first frame, [`FeedbackLoop::track_queries`] for each
+//! frame's FlexiTrack instances from what the frame before carried ([`Carried`]), and
+//! [`FeedbackLoop::next_frame`] after each frame, seen or not. Training (`train/src/step.rs`)
+//! carries the matched outputs of the clip's frames, inference (`infer/src/network.rs`) the live
+//! tracklets of the Tracklet Management. [`TrackFeedback`] is its memory part.
 
 use burn::prelude::*;
 
 use crate::error::ModelError;
+use crate::instances::TrackQueries;
 use crate::memory::{ExpertTrackMemory, MemoryBank, TrackletId};
+use crate::omnitrack::OmniTrack;
+
+/// What frame t carries to frame t+1: one row per tracklet.
+#[derive(Debug, Clone)]
+pub struct Carried<B: Backend> {
+    /// The tracklets, in row order, and what the memory stores of them.
+    pub entries: Vec<FeedbackEntry>,
+    /// Their decoder embeddings.
+    pub embeddings: Tensor<B, 2>,
+    /// Their boxes, the anchors of the next frame's FlexiTrack instances.
+    pub anchors: Tensor<B, 2>,
+}
+
+/// The state of the feedback loop across the frames of one clip or sequence: the memory banks
+/// of the tracklets and the frame number the memory dates its entries by.
+#[derive(Debug, Clone)]
+pub struct FeedbackLoop<B: Backend> {
+    feedback: TrackFeedback<B>,
+    frame: u64,
+}
+
+impl<B: Backend> Default for FeedbackLoop<B> {
+    fn default() -> Self {
+        Self {
+            feedback: TrackFeedback::default(),
+            frame: 0,
+        }
+    }
+}
+
+impl<B: Backend> FeedbackLoop<B> {
+    /// Starts a clip or sequence: no tracklet is remembered, the next frame is frame 0. Nothing
+    /// crosses from one clip or sequence to the next.
+    pub fn start(&mut self) {
+        self.feedback.reset();
+        self.frame = 0;
+    }
+
+    /// The FlexiTrack instances of the current frame from what the frame before carried:
+    /// contents through the ExpertTrack Memory ([`TrackFeedback::next_contents`]), anchors at
+    /// the carried boxes. `None` when nothing is carried or the network has no FlexiTrack
+    /// instances (the ablation); the memory then keeps its banks until a frame carries again.
+    ///
+    /// The anchors are detached (a box prior; on a backend without autodiff this changes
+    /// nothing); the contents keep the embeddings' graph, so in training a frame's loss reaches
+    /// the memory and the earlier frames of the clip.
+    ///
+    /// # Shapes
+    /// - `carried.embeddings`: `[N, d]`; `carried.anchors`: `[N, 4]` normalised cxcywh, with
+    ///   `N = carried.entries.len()`
+    pub fn track_queries(
+        &mut self,
+        model: &OmniTrack<B>,
+        carried: Option<Carried<B>>,
+        training: bool,
+    ) -> Result<Option<TrackQueries<B>>, ModelError> {
+        let Some(carried) = carried.filter(|c| model.uses_flexitrack() && !c.entries.is_empty())
+        else {
+            return Ok(None);
+        };
+        let content = self.feedback.next_contents(
+            model.memory.as_ref(),
+            &carried.entries,
+            carried.embeddings,
+            self.frame,
+        )?;
+        Ok(Some(model.track_queries(
+            content,
+            carried.anchors.detach(),
+            training,
+        )))
+    }
+
+    /// Moves on to the next frame, also past one the network did not see (the memory dates
+    /// what it stores by frame).
+    pub fn next_frame(&mut self) {
+        self.frame += 1;
+    }
+}
 
 /// The per-sequence state of the feedback loop: the memory banks of the live tracklets.
 #[derive(Debug, Clone)]

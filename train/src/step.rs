@@ -2,16 +2,18 @@
 //! frame t's matched outputs becoming frame t+1's FlexiTrack instances through the ExpertTrack
 //! Memory.
 //!
-//! Where the graph is cut: anchors carried to the next frame are detached (a box prior, as in
-//! the reference); the embeddings are not, so a frame's loss reaches the memory and the earlier
-//! frames of the clip through the FlexiTrack contents; the memory bank stores detached copies;
-//! nothing crosses a clip boundary (the feedback state is rebuilt per clip).
+//! The loop across frames is [`FeedbackLoop`]'s, as in inference. Where the graph is cut:
+//! anchors carried to the next frame are detached (a box prior, as in the reference); the
+//! embeddings are not, so a frame's loss reaches the memory and the earlier frames of the clip
+//! through the FlexiTrack contents; the memory bank stores detached copies; nothing crosses a
+//! clip boundary (the loop starts again with each clip).
 
 use burn::prelude::*;
 use burn::tensor::backend::AutodiffBackend;
 use omnitrack_data::clip::{Clip, ClipFrame};
-use omnitrack_model::feedback::{FeedbackEntry, TrackFeedback};
+use omnitrack_model::feedback::{Carried, FeedbackEntry, FeedbackLoop};
 use omnitrack_model::host;
+use omnitrack_model::instances::TrackQueries;
 use omnitrack_model::omnitrack::{FrameInput, OmniTrack};
 use omnitrack_model::ops::TrackerBackend;
 
@@ -41,12 +43,11 @@ pub struct ClipStats {
     pub objects: f64,
 }
 
-/// The objects carried from one frame to the next.
+/// The objects carried from one frame to the next: their identities and what the feedback
+/// loop carries of them.
 struct Carry<B: Backend> {
     keys: Vec<TrackKey>,
-    embeddings: Tensor<B, 2>,
-    boxes: Tensor<B, 2>,
-    confidences: Vec<f32>,
+    carried: Carried<B>,
 }
 
 /// The mean loss over the frames of `clip` (with the graph for backward) and its statistics.
@@ -56,13 +57,14 @@ pub fn clip_loss<B: AutodiffBackend + TrackerBackend>(
     clip: &Clip,
     device: &B::Device,
 ) -> Result<(Tensor<B, 1>, ClipStats)> {
-    let mut feedback = TrackFeedback::<B>::default();
+    let mut feedback = FeedbackLoop::<B>::default();
+    feedback.start();
     let mut carry: Option<Carry<B>> = None;
     let mut total = Tensor::<B, 1>::zeros([1], device);
     let mut stats = ClipStats::default();
-    for (t, frame) in clip.frames.iter().enumerate() {
+    for frame in &clip.frames {
         let targets = FrameTargets::from_frame(frame);
-        let (tracks, keys) = track_queries(model, &mut feedback, carry.take(), t as u64)?;
+        let (tracks, keys) = track_queries(model, &mut feedback, carry.take())?;
         let image = image_tensor::<B>(frame, clip.height, clip.width, device)?;
         let denoising = model.denoising_queries(boxes_tensor(&targets, device), &targets.labels);
         let output = model
@@ -76,41 +78,28 @@ pub fn clip_loss<B: AutodiffBackend + TrackerBackend>(
         accumulate(&mut stats, &loss, keys.len(), targets.len());
         carry = next_carry(&output, &loss);
         total = total + loss.total;
+        feedback.next_frame();
     }
     let frames = clip.frames.len().max(1) as f64;
     scale(&mut stats, 1.0 / frames);
     Ok((total / frames, stats))
 }
 
+/// The frame's FlexiTrack instances from the objects the frame before carried, and their
+/// identities (none without instances).
 fn track_queries<B: AutodiffBackend + TrackerBackend>(
     model: &OmniTrack<B>,
-    feedback: &mut TrackFeedback<B>,
+    feedback: &mut FeedbackLoop<B>,
     carry: Option<Carry<B>>,
-    frame: u64,
-) -> Result<(
-    Option<omnitrack_model::instances::TrackQueries<B>>,
-    Vec<TrackKey>,
-)> {
-    let Some(carry) = carry.filter(|c| model.uses_flexitrack() && !c.keys.is_empty()) else {
-        return Ok((None, vec![]));
-    };
-    let entries: Vec<FeedbackEntry> = carry
-        .keys
-        .iter()
-        .zip(&carry.confidences)
-        .map(|(k, &confidence)| FeedbackEntry {
-            id: key_id(*k),
-            observed: true,
-            confidence,
-        })
-        .collect();
-    let content = feedback
-        .next_contents(model.memory.as_ref(), &entries, carry.embeddings, frame)
+) -> Result<(Option<TrackQueries<B>>, Vec<TrackKey>)> {
+    let (keys, carried) = carry.map_or((vec![], None), |c| (c.keys, Some(c.carried)));
+    let queries = feedback
+        .track_queries(model, carried, true)
         .map_err(|e| TrainError::InvalidInput(e.to_string()))?;
-    Ok((
-        Some(model.track_queries(content, carry.boxes, true)),
-        carry.keys,
-    ))
+    match queries {
+        Some(queries) => Ok((Some(queries), keys)),
+        None => Ok((None, vec![])),
+    }
 }
 
 /// A memory-bank id for an identity key (clones get the high bit).
@@ -132,16 +121,28 @@ fn next_carry<B: AutodiffBackend>(
     let hidden: Tensor<B, 2> = output.hidden.clone().squeeze_dim(0);
     let boxes: Tensor<B, 2> = output.last().boxes.clone().squeeze_dim(0);
     let scores = last_scores(output).detach().select(0, index.clone());
+    let keys: Vec<TrackKey> = loss.carried.iter().map(|c| c.key).collect();
+    // A diverged network gives NaN scores; its loss is NaN too and the step is skipped, so the
+    // memory only needs a valid number here.
+    let confidences = host::values(scores)
+        .into_iter()
+        .map(|c: f32| if c.is_finite() { c } else { 0.0 });
+    let entries = keys
+        .iter()
+        .zip(confidences)
+        .map(|(k, confidence)| FeedbackEntry {
+            id: key_id(*k),
+            observed: true,
+            confidence,
+        })
+        .collect();
     Some(Carry {
-        keys: loss.carried.iter().map(|c| c.key).collect(),
-        embeddings: hidden.select(0, index.clone()),
-        boxes: boxes.select(0, index).detach(),
-        // A diverged network gives NaN scores; its loss is NaN too and the step is skipped, so
-        // the memory only needs a valid number here.
-        confidences: host::values(scores)
-            .into_iter()
-            .map(|c: f32| if c.is_finite() { c } else { 0.0 })
-            .collect(),
+        keys,
+        carried: Carried {
+            entries,
+            embeddings: hidden.select(0, index.clone()),
+            anchors: boxes.select(0, index),
+        },
     })
 }
 
