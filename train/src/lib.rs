@@ -15,12 +15,12 @@ pub mod log;
 pub mod loss;
 pub mod matcher;
 pub mod optim;
-pub mod plot;
+mod plot;
 pub mod schedule;
 pub mod step;
 pub mod targets;
 pub mod trainer;
-pub mod validation;
+mod validation;
 
 use std::path::PathBuf;
 

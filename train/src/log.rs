@@ -102,7 +102,7 @@ impl LogTable {
 
 /// An open log that appends rows.
 #[derive(Debug)]
-pub struct CsvLog {
+pub(crate) struct CsvLog {
     path: PathBuf,
     file: csv::Writer<File>,
     columns: usize,

@@ -24,8 +24,6 @@ mod run;
 mod setup;
 mod validate;
 
-pub use run::TRAIN_COLUMNS;
-
 /// What the caller sees of each step and validation.
 pub trait Progress {
     /// After a step (or a skipped one, `stats.loss` non-finite).

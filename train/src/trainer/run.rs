@@ -15,7 +15,7 @@ use crate::step::{ClipStats, clip_loss};
 use crate::{Result, TrainError};
 
 /// Columns of the training log after `step`.
-pub const TRAIN_COLUMNS: [&str; 11] = [
+pub(crate) const TRAIN_COLUMNS: [&str; 11] = [
     "lr",
     "loss",
     "class",
