@@ -5,7 +5,7 @@
 # with the checkpoint it wrote, and runs `gpu-check --size small`. Fails if any of them fails,
 # or if a run leaves no checkpoint, no result file or no figures.
 #
-#   tools/gpu/smoke.sh             # about N minutes on 2 cores, after the workspace test build
+#   tools/gpu/smoke.sh             # after a workspace test build (CI), only train and infer rebuild
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 export CARGO_TERM_COLOR=never

@@ -14,12 +14,12 @@ pub mod log;
 pub mod loss;
 pub mod matcher;
 pub mod optim;
-pub mod plot;
+mod plot;
 pub mod schedule;
 pub mod step;
 pub mod targets;
 pub mod trainer;
-pub mod validation;
+mod validation;
 
 use std::path::PathBuf;
 
@@ -60,6 +60,18 @@ pub enum TrainError {
         line: usize,
         /// What is wrong with the line.
         message: String,
+    },
+    /// A `state.json` of a format newer than this version reads.
+    #[error(
+        "{}: format version {version} is newer than this train reads ({})",
+        path.display(),
+        checkpoint::STATE_VERSION
+    )]
+    StateVersion {
+        /// The `state.json`.
+        path: PathBuf,
+        /// The version it records.
+        version: u32,
     },
     /// A run directory holds no complete checkpoint.
     #[error("{}: no checkpoint (neither checkpoint/ nor checkpoint.prev/)", .0.display())]
