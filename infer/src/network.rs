@@ -343,6 +343,7 @@ mod tests {
     use super::*;
     use burn::backend::NdArray;
     use burn::record::{FullPrecisionSettings, NamedMpkBytesRecorder, Recorder};
+    use omnitrack_model::record_layout::on_record_stack;
     use omnitrack_model::preset::Preset;
 
     #[test]
@@ -380,8 +381,9 @@ mod tests {
         });
         fs::write(dir.join("state.json"), state.to_string()).unwrap();
         let model = saved.init::<NdArray<f32>>(&Default::default()).unwrap();
-        let bytes = NamedMpkBytesRecorder::<FullPrecisionSettings>::default()
-            .record(model.into_record(), ())
+        let recorder = NamedMpkBytesRecorder::<FullPrecisionSettings>::default();
+        let bytes = on_record_stack(|| recorder.record(model.into_record(), ()))
+            .unwrap()
             .unwrap();
         fs::write(dir.join("model.mpk"), bytes).unwrap();
     }

@@ -43,27 +43,32 @@ pub fn decode_fitting_record<B: Backend, M: Module<B>>(
     bytes: Vec<u8>,
     device: &B::Device,
 ) -> Result<M::Record, RecordLayoutError> {
-    check_record_fits(module, &bytes)?;
-    on_decode_stack(|| NetworkRecorder::default().load(bytes, device))
-        .map_err(RecordLayoutError::Unreadable)?
-        .map_err(|e| RecordLayoutError::Unreadable(load_error_message(&e)))
+    let module = module.clone();
+    on_record_stack(move || {
+        record_fits(&module, &bytes)?;
+        NetworkRecorder::default()
+            .load(bytes, device)
+            .map_err(|e| RecordLayoutError::Unreadable(load_error_message(&e)))
+    })
+    .map_err(RecordLayoutError::Unreadable)?
 }
 
-/// Stack of the thread that decodes a record. Serde's decoding of a whole network record
-/// (every module's tensors held inline in one nested value) recurses deeply; unoptimised it
-/// needs more than the 2 MiB of a test thread, and the record only grows with the network.
-const DECODE_STACK_BYTES: usize = 64 << 20;
+/// Stack of the thread that encodes or decodes a record. Serde's walk over a whole network
+/// record (every module's tensors held inline in one nested value) recurses deeply; unoptimised
+/// it needs more than the 2 MiB of a test thread, and the record only grows with the network.
+const RECORD_STACK_BYTES: usize = 64 << 20;
 
-/// Runs `decode` on its own thread with a [`DECODE_STACK_BYTES`] stack (reserved, not
-/// touched, until used), so that loading a record works from any thread. A panic inside
-/// `decode` goes on in the caller; a thread that cannot be started is an error.
-pub fn on_decode_stack<T: Send>(decode: impl FnOnce() -> T + Send) -> Result<T, String> {
+/// Runs `work` (encoding or decoding a record) on its own thread with a
+/// [`RECORD_STACK_BYTES`] stack (reserved, not touched, until used), so that saving and
+/// loading records work from any thread. A panic inside `work` goes on in the caller; a
+/// thread that cannot be started is an error.
+pub fn on_record_stack<T: Send>(work: impl FnOnce() -> T + Send) -> Result<T, String> {
     std::thread::scope(|scope| {
         let handle = std::thread::Builder::new()
-            .name("record-decode".into())
-            .stack_size(DECODE_STACK_BYTES)
-            .spawn_scoped(scope, decode)
-            .map_err(|e| format!("cannot start the thread that decodes the record: {e}"))?;
+            .name("record".into())
+            .stack_size(RECORD_STACK_BYTES)
+            .spawn_scoped(scope, work)
+            .map_err(|e| format!("cannot start the thread that encodes or decodes the record: {e}"))?;
         handle.join().map_err(|panic| std::panic::resume_unwind(panic))
     })
 }
@@ -85,6 +90,12 @@ pub fn check_record_fits<B: Backend, M: Module<B>>(
     module: &M,
     bytes: &[u8],
 ) -> Result<(), RecordLayoutError> {
+    let module = module.clone();
+    on_record_stack(move || record_fits(&module, bytes)).map_err(RecordLayoutError::Unreadable)?
+}
+
+/// [`check_record_fits`] on the calling thread.
+fn record_fits<B: Backend, M: Module<B>>(module: &M, bytes: &[u8]) -> Result<(), RecordLayoutError> {
     let expected = NetworkRecorder::default()
         .record(module.clone().into_record(), ())
         .map_err(|e| RecordLayoutError::Unreadable(format!("{e}")))?;

@@ -24,7 +24,7 @@ use burn::record::{FullPrecisionSettings, NamedMpkBytesRecorder, Record, Recorde
 use burn::tensor::backend::AutodiffBackend;
 use omnitrack_data::durable::{sync_dir, write_synced};
 use omnitrack_model::record_hash::{RecordHashes, read_record_file};
-use omnitrack_model::record_layout::{decode_fitting_record, load_error_message, on_decode_stack};
+use omnitrack_model::record_layout::{decode_fitting_record, load_error_message, on_record_stack};
 use std::fs;
 use std::path::{Path, PathBuf};
 
@@ -171,11 +171,10 @@ fn read_state_and_hashes(path: &Path) -> Result<(TrainState, Option<RecordHashes
 
 /// Encodes `record` into `path`; returns the bytes written.
 fn write_record<B: AutodiffBackend, R: Record<B>>(path: &Path, record: R) -> Result<Vec<u8>> {
-    let bytes =
-        Recorder::<B>::record(&Bytes::default(), record, ()).map_err(|e| TrainError::Record {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
+    let error = |message| TrainError::Record { path: path.to_path_buf(), message };
+    let bytes = on_record_stack(|| Recorder::<B>::record(&Bytes::default(), record, ()))
+        .map_err(error)?
+        .map_err(|e| error(e.to_string()))?;
     write_synced(path, &bytes)?;
     Ok(bytes)
 }
@@ -204,7 +203,7 @@ fn read_record<B: AutodiffBackend, R: Record<B>>(
 ) -> Result<R> {
     let bytes = read_record_file(dir, name, hashes)?;
     let error = |message| TrainError::Record { path: dir.join(name), message };
-    on_decode_stack(|| Recorder::<B>::load(&Bytes::default(), bytes, device))
+    on_record_stack(|| Recorder::<B>::load(&Bytes::default(), bytes, device))
         .map_err(error)?
         .map_err(|e| error(load_error_message(&e)))
 }
