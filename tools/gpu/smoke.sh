@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # The GPU build end to end on whatever Vulkan device this machine has (in CI, Mesa's software
 # Vulkan): builds train, infer and gpu-check with `--features wgpu` (dev profile), trains the
-# tiny preset for a few steps with a validation at the end, tracks the validation sequences
-# with the checkpoint it wrote, and runs `gpu-check --size small`. Fails if any of them fails,
-# or if a run leaves no checkpoint, no result file or no figures.
+# tiny preset for a few steps with a validation at the end, and tracks the validation sequence
+# with the checkpoint it wrote. Fails if either fails, or leaves no checkpoint or no result file.
+# `gpu-check` is only built here: on software Vulkan its `--size small` run takes over 6 minutes
+# (its `small` training steps), so it is run by hand (`tools/gpu/run.sh --size small`).
 #
 #   tools/gpu/smoke.sh             # after a workspace test build (CI), only train and infer rebuild
 set -euo pipefail
@@ -27,8 +28,4 @@ step "infer on wgpu with that checkpoint"
     --out "$work/tracks" --mode ensemble
 ls "$work/tracks"/*.txt >/dev/null 2>&1 || { echo "smoke: infer wrote no result file" >&2; exit 1; }
 
-step "gpu-check --size small"
-"$bin/gpu-check" --backend wgpu --size small >"$work/figures.json"
-python3 -c 'import json, sys; d = json.load(open(sys.argv[1])); print(json.dumps(d)[:400])' \
-    "$work/figures.json"
 step "done"
