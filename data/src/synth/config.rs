@@ -136,6 +136,17 @@ pub fn sequence_name(split: SynthSplit, index: u32) -> String {
     format!("synth-{split}-{index:04}")
 }
 
+/// A small, quick configuration (256×64, 40 frames) for the generator's tests.
+#[cfg(test)]
+pub(crate) fn small_test_config() -> SynthConfig {
+    SynthConfig {
+        width: 256,
+        height: 64,
+        frames: 40,
+        ..SynthConfig::default()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

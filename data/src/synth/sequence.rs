@@ -178,14 +178,7 @@ mod tests {
     use std::collections::HashSet;
     use std::path::Path;
 
-    fn small() -> SynthConfig {
-        SynthConfig {
-            width: 256,
-            height: 64,
-            frames: 40,
-            ..SynthConfig::default()
-        }
-    }
+    use crate::synth::config::small_test_config as small;
 
     #[test]
     fn bad_knobs_are_rejected() {

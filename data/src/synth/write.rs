@@ -82,14 +82,7 @@ mod tests {
     use super::*;
     use crate::synth::SynthConfig;
 
-    fn small() -> SynthConfig {
-        SynthConfig {
-            width: 256,
-            height: 64,
-            frames: 40,
-            ..SynthConfig::default()
-        }
-    }
+    use crate::synth::config::small_test_config as small;
 
     /// Every file under `dir`, relative path → bytes.
     fn files(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
