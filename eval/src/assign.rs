@@ -8,7 +8,7 @@ type Edge = (u32, u32, f64);
 
 /// Reusable buffers for dense per-frame assignments.
 #[derive(Debug, Default)]
-pub struct Assigner {
+pub(crate) struct Assigner {
     cost: Vec<f64>,
     col_used: Vec<bool>,
     edges: Vec<(u32, u32, f64)>,
@@ -25,7 +25,7 @@ impl Assigner {
     /// matrix whenever the optimum is unique; when two positive scores in one row or column are
     /// exactly equal (duplicate boxes: a tie SciPy breaks by position), the whole matrix goes to
     /// `lsap` so the tie breaks as in TrackEval.
-    pub fn maximise(
+    pub(crate) fn maximise(
         &mut self,
         rows: usize,
         cols: usize,
@@ -133,7 +133,7 @@ fn has_equal_scores_in_a_line(edges: &mut [Edge]) -> bool {
 ///
 /// Equal to the optimum of a dense rectangular assignment where absent pairs weigh 0, but
 /// solved per connected component, so a tracker with thousands of ids stays cheap.
-pub fn max_weight_matching(edges: &[(u32, u32, f64)]) -> Result<f64> {
+pub(crate) fn max_weight_matching(edges: &[(u32, u32, f64)]) -> Result<f64> {
     let mut total = 0.0;
     for group in Components::new(edges).groups() {
         let (lefts, rights) = local_ids(group);

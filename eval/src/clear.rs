@@ -10,7 +10,7 @@ use crate::error::Result;
 use crate::sequence_data::{EPS, SeqData};
 
 /// IoU threshold of a CLEAR match.
-pub const THRESHOLD: f64 = 0.5;
+pub(crate) const THRESHOLD: f64 = 0.5;
 
 /// CLEAR results of one sequence or a combination.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -42,7 +42,7 @@ pub struct Clear {
 
 impl Clear {
     /// Evaluates one sequence.
-    pub fn evaluate(data: &SeqData) -> Result<Self> {
+    pub(crate) fn evaluate(data: &SeqData) -> Result<Self> {
         if data.num_trk_dets() == 0 {
             return Ok(Self {
                 fn_: data.num_gt_dets() as u64,
@@ -126,7 +126,7 @@ impl Clear {
     }
 
     /// Combines sequences: integer fields and the IoU sum are added, MOTA and MOTP recomputed.
-    pub fn combine(all: &[&Clear]) -> Self {
+    pub(crate) fn combine(all: &[&Clear]) -> Self {
         let mut res = Self::default();
         for c in all {
             res.tp += c.tp;

@@ -25,7 +25,7 @@ pub struct SequenceResult {
 
 impl SequenceResult {
     /// Evaluates one preprocessed sequence.
-    pub fn evaluate(data: &SeqData) -> Result<Self> {
+    pub(crate) fn evaluate(data: &SeqData) -> Result<Self> {
         let pairs = pairs::gather(data);
         Ok(Self {
             hota: Hota::evaluate(data, &pairs)?,
@@ -37,7 +37,7 @@ impl SequenceResult {
 
     /// Combines sequences: HOTA from summed counts and TP-weighted association scores, CLEAR
     /// and Identity from summed counts, OSPA as the mean over sequences.
-    pub fn combine(all: &[&SequenceResult]) -> Self {
+    pub(crate) fn combine(all: &[&SequenceResult]) -> Self {
         Self {
             hota: Hota::combine(&all.iter().map(|r| &r.hota).collect::<Vec<_>>()),
             clear: Clear::combine(&all.iter().map(|r| &r.clear).collect::<Vec<_>>()),

@@ -7,11 +7,11 @@ use crate::pairs::{self, PairMap};
 use crate::sequence_data::{EPS, SeqData};
 
 /// Number of localisation thresholds α.
-pub const NUM_ALPHAS: usize = 19;
+pub(crate) const NUM_ALPHAS: usize = 19;
 
 /// The α grid `np.arange(0.05, 0.99, 0.05)`, computed as NumPy does (`start + i·delta`, with
 /// `delta` the difference of the first two values), so `ALPHAS[9]` is exactly 0.5.
-pub fn alphas() -> [f64; NUM_ALPHAS] {
+pub(crate) fn alphas() -> [f64; NUM_ALPHAS] {
     let delta = (0.05 + 0.05) - 0.05;
     std::array::from_fn(|i| 0.05 + i as f64 * delta)
 }
@@ -51,7 +51,7 @@ impl Hota {
     }
 
     /// Evaluates one sequence; `pairs` comes from [`pairs::gather`] on the same data.
-    pub fn evaluate(data: &SeqData, pairs: &PairMap) -> Result<Self> {
+    pub(crate) fn evaluate(data: &SeqData, pairs: &PairMap) -> Result<Self> {
         let (n_gt, n_trk) = (data.num_gt_dets() as f64, data.num_trk_dets() as f64);
         if data.num_trk_dets() == 0 || data.num_gt_dets() == 0 {
             return Ok(Self::empty((n_gt, n_trk)));
@@ -132,7 +132,7 @@ impl Hota {
 
     /// Combines sequences as TrackEval's `combine_sequences`: counts summed, association
     /// scores and LocA weighted by TP.
-    pub fn combine(all: &[&Hota]) -> Self {
+    pub(crate) fn combine(all: &[&Hota]) -> Self {
         let mut res = Self::empty((0.0, 0.0));
         for a in 0..NUM_ALPHAS {
             let sum = |f: &dyn Fn(&Hota) -> f64| all.iter().map(|h| f(h)).sum::<f64>();
@@ -171,7 +171,7 @@ impl Hota {
 }
 
 /// Mean over the α grid, the number TrackEval reports.
-pub fn mean(v: &PerAlpha) -> f64 {
+pub(crate) fn mean(v: &PerAlpha) -> f64 {
     v.iter().sum::<f64>() / NUM_ALPHAS as f64
 }
 

@@ -12,7 +12,7 @@ use crate::pairs::{self, PairMap};
 use crate::sequence_data::SeqData;
 
 /// IoU threshold of an identity match.
-pub const THRESHOLD: f64 = 0.5;
+pub(crate) const THRESHOLD: f64 = 0.5;
 
 /// Identity results of one sequence or a combination.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -27,7 +27,7 @@ pub struct Identity {
 
 impl Identity {
     /// Evaluates one sequence; `pairs` comes from [`pairs::gather`] on the same data.
-    pub fn evaluate(data: &SeqData, pairs: &PairMap) -> Result<Self> {
+    pub(crate) fn evaluate(data: &SeqData, pairs: &PairMap) -> Result<Self> {
         let (n_gt, n_trk) = (data.num_gt_dets() as u64, data.num_trk_dets() as u64);
         if n_gt == 0 || n_trk == 0 {
             return Ok(Self {
@@ -53,7 +53,7 @@ impl Identity {
     }
 
     /// Combines sequences by summing the counts.
-    pub fn combine(all: &[&Identity]) -> Self {
+    pub(crate) fn combine(all: &[&Identity]) -> Self {
         all.iter().fold(Self::default(), |a, b| Self {
             idtp: a.idtp + b.idtp,
             idfn: a.idfn + b.idfn,

@@ -5,25 +5,34 @@
 //!
 //! Typical use: [`evaluate_dirs`] on a ground-truth root and a result folder, then
 //! [`Evaluation::table`] or [`Evaluation::to_json`]; [`PairedComparison`] compares two
-//! trackers sequence by sequence. Lower level: build a [`SeqData`] from
-//! boxes and call [`SequenceResult::evaluate`].
+//! trackers sequence by sequence. [`discover`] and [`evaluate_jobs`] split the first step
+//! in two, for callers that pick the sequences themselves.
 
-pub mod assign;
-pub mod clear;
-pub mod combine;
-pub mod error;
-pub mod hota;
-pub mod identity;
-pub mod loader;
-pub mod ospa;
-pub mod paired;
-pub mod pairs;
-pub mod report;
-pub mod sequence_data;
+#![warn(unreachable_pub)]
 
+mod assign;
+mod clear;
+mod combine;
+mod error;
+mod hota;
+mod identity;
+mod loader;
+mod ospa;
+mod paired;
+mod pairs;
+mod report;
+mod sequence_data;
+
+// Evaluating a result folder against a ground-truth root.
+pub use loader::{Format, Job, Options, discover, discover_selected, evaluate_dirs, evaluate_jobs};
+pub use sequence_data::Preproc;
+// The numbers: per sequence and combined, and the comparison of two trackers.
+pub use clear::Clear;
 pub use combine::SequenceResult;
-pub use error::{EvalError, Result};
-pub use loader::{Format, Options, evaluate_dirs};
+pub use hota::Hota;
+pub use identity::Identity;
+pub use ospa::Ospa;
 pub use paired::PairedComparison;
-pub use report::{COMBINED, Evaluation, Summary};
-pub use sequence_data::{GtBox, Preproc, SeqData, SeqInput, Source, TrkBox};
+pub use report::{Evaluation, Summary};
+// Errors.
+pub use error::{EvalError, Result};

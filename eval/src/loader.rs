@@ -41,7 +41,8 @@ impl From<omnitrack_data::dataset::Format> for Format {
 pub struct Options {
     /// File layout.
     pub format: Format,
-    /// MOTChallenge preprocessing; `None` chooses per sequence with [`auto_preproc`]. JRDB
+    /// MOTChallenge preprocessing; `None` chooses per sequence: MOT17 for MOT16/17/20-style
+    /// ground truth, none for MOT15/TUD-style files (see `auto_preproc`). JRDB
     /// ground truth is always filtered as the JRDB toolkit does (pedestrians, not fully
     /// occluded).
     pub preproc: Option<Preproc>,
@@ -248,7 +249,7 @@ fn check_results(pred_dir: &Path, all: &[(String, PathBuf)]) -> Result<()> {
 }
 
 /// Reads one sequence; returns the boxes and the preprocessing to apply.
-pub fn load(job: &Job, opts: &Options) -> Result<(SeqInput, Preproc)> {
+pub(crate) fn load(job: &Job, opts: &Options) -> Result<(SeqInput, Preproc)> {
     match opts.format {
         Format::Mot => load_mot(job, opts.preproc),
         Format::Jrdb => load_jrdb(job),
@@ -314,7 +315,7 @@ fn load_mot(job: &Job, preproc: Option<Preproc>) -> Result<(SeqInput, Preproc)> 
 /// MOT17 preprocessing for MOT16/17/20-style ground truth (every class in 1–13 and every
 /// visibility in [0, 1]); none for MOT15/TUD-style files, whose columns 8–10 hold −1 or world
 /// coordinates.
-pub fn auto_preproc(rows: &[mot::GtRow]) -> Preproc {
+pub(crate) fn auto_preproc(rows: &[mot::GtRow]) -> Preproc {
     let mot17_style =
         |r: &mot::GtRow| (1..=13).contains(&r.class) && (0.0..=1.0).contains(&r.visibility);
     if !rows.is_empty() && rows.iter().all(mot17_style) {

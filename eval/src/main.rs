@@ -6,8 +6,9 @@ use std::process::ExitCode;
 
 use anyhow::{Context, bail};
 use clap::{Parser, ValueEnum};
-use omnitrack_eval::loader::{discover, evaluate_jobs};
-use omnitrack_eval::{Evaluation, Format, Options, PairedComparison, Preproc};
+use omnitrack_eval::{
+    Evaluation, Format, Options, PairedComparison, Preproc, discover, evaluate_jobs,
+};
 
 /// Scores multi-object tracking results: HOTA, DetA, AssA, LocA, MOTA, MOTP, IDF1, … exactly as
 /// TrackEval computes them, and OSPA(2) as the JRDB toolkit does.

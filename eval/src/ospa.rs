@@ -26,7 +26,7 @@ pub struct Ospa {
 impl Ospa {
     /// Evaluates one sequence; `pairs` comes from [`pairs::gather`] on the same data. One side
     /// empty gives 1; both empty gives 0 (nothing to miss).
-    pub fn evaluate(data: &SeqData, pairs: &PairMap) -> Result<Self> {
+    pub(crate) fn evaluate(data: &SeqData, pairs: &PairMap) -> Result<Self> {
         let (m, n) = (data.num_gt_ids, data.num_trk_ids);
         if m == 0 && n == 0 {
             return Ok(Self::default());
@@ -53,7 +53,7 @@ impl Ospa {
     }
 
     /// The unweighted mean over sequences (JRDB's `_combine_average`).
-    pub fn combine(all: &[&Ospa]) -> Self {
+    pub(crate) fn combine(all: &[&Ospa]) -> Self {
         let n = all.len().max(1) as f64;
         let sum = |f: fn(&Ospa) -> f64| all.iter().map(|o| f(o)).sum::<f64>() / n;
         Self {

@@ -15,7 +15,7 @@ const UNCHANGED: f64 = 1e-12;
 
 /// A metric compared per sequence.
 #[derive(Debug, Clone, Copy)]
-pub struct Metric {
+pub(crate) struct Metric {
     /// Its name, as in the `eval --json` keys.
     pub name: &'static str,
     /// Reads it from a summary.
@@ -39,7 +39,7 @@ impl Metric {
 }
 
 /// The metrics of the comparison: the headline scores of the README tables.
-pub const METRICS: [Metric; 6] = [
+pub(crate) const METRICS: [Metric; 6] = [
     Metric::higher("HOTA", |s| s.hota),
     Metric::higher("DetA", |s| s.det_a),
     Metric::higher("AssA", |s| s.ass_a),
@@ -55,7 +55,7 @@ pub const METRICS: [Metric; 6] = [
 
 /// Paired statistics of one metric over the sequences.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PairedStat {
+pub(crate) struct PairedStat {
     /// Mean over the sequences of the compared tracker's score.
     pub mean_pred: f64,
     /// Mean over the sequences of the baseline's score.
@@ -73,7 +73,7 @@ pub struct PairedStat {
 
 impl PairedStat {
     /// The statistics of `(pred, baseline)` pairs, one per sequence; `None` for no pairs.
-    pub fn from_pairs(pairs: &[(f64, f64)], higher_is_better: bool) -> Option<Self> {
+    pub(crate) fn from_pairs(pairs: &[(f64, f64)], higher_is_better: bool) -> Option<Self> {
         if pairs.is_empty() {
             return None;
         }
@@ -110,7 +110,7 @@ pub struct PairedComparison {
     /// The COMBINED summaries of the compared tracker and the baseline.
     pub combined: (Summary, Summary),
     /// One row per metric of [`METRICS`].
-    pub rows: Vec<(Metric, PairedStat)>,
+    pub(crate) rows: Vec<(Metric, PairedStat)>,
 }
 
 impl PairedComparison {

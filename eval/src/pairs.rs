@@ -10,7 +10,7 @@ use crate::sequence_data::{EPS, SeqData};
 
 /// What is accumulated for one (ground-truth id, tracker id) pair.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct PairStats {
+pub(crate) struct PairStats {
     /// HOTA pass 1: Σ over frames of `S / (colsum + rowsum − S)` (TrackEval's
     /// `potential_matches_count`).
     pub soft_matches: f64,
@@ -22,7 +22,7 @@ pub struct PairStats {
 
 /// Multiplicative hashing for the packed pair keys (SipHash is needlessly slow here).
 #[derive(Default)]
-pub struct PairHasher(u64);
+pub(crate) struct PairHasher(u64);
 
 impl Hasher for PairHasher {
     fn finish(&self) -> u64 {
@@ -41,20 +41,20 @@ impl Hasher for PairHasher {
 }
 
 /// Pair statistics keyed by [`key`].
-pub type PairMap = HashMap<u64, PairStats, BuildHasherDefault<PairHasher>>;
+pub(crate) type PairMap = HashMap<u64, PairStats, BuildHasherDefault<PairHasher>>;
 
 /// The map key of ground-truth id `g` and tracker id `k`.
-pub fn key(g: u32, k: u32) -> u64 {
+pub(crate) fn key(g: u32, k: u32) -> u64 {
     (u64::from(g) << 32) | u64::from(k)
 }
 
 /// The ids of a key.
-pub fn ids(key: u64) -> (u32, u32) {
+pub(crate) fn ids(key: u64) -> (u32, u32) {
     ((key >> 32) as u32, key as u32)
 }
 
 /// Gathers the statistics of every overlapping pair of `data`.
-pub fn gather(data: &SeqData) -> PairMap {
+pub(crate) fn gather(data: &SeqData) -> PairMap {
     let mut map = PairMap::default();
     let (mut row, mut col) = (Vec::new(), Vec::new());
     for fr in data.frames() {

@@ -5,7 +5,7 @@ use serde::Serialize;
 use crate::combine::SequenceResult;
 
 /// Name of the combined row, in the table and as the JSON key.
-pub const COMBINED: &str = "COMBINED";
+pub(crate) const COMBINED: &str = "COMBINED";
 
 /// The reported metrics: fractions in `[0, 1]` (MOTA can be negative) and integer counts.
 /// Serialised with exactly the keys of the `eval --json` interface.

@@ -14,7 +14,7 @@ use crate::assign::Assigner;
 use crate::error::Result;
 
 /// Machine epsilon, TrackEval's `np.finfo(float).eps`.
-pub const EPS: f64 = f64::EPSILON;
+pub(crate) const EPS: f64 = f64::EPSILON;
 
 /// Ground-truth preprocessing, as TrackEval's `MotChallenge2DBox`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -40,7 +40,7 @@ impl Preproc {
 
 /// A ground-truth box as read from a file.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct GtBox {
+pub(crate) struct GtBox {
     /// 0-based frame index.
     pub frame: u32,
     /// Identity as written in the file.
@@ -57,7 +57,7 @@ pub struct GtBox {
 
 /// A tracker box as read from a file.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TrkBox {
+pub(crate) struct TrkBox {
     /// 0-based frame index.
     pub frame: u32,
     /// Identity as written in the file.
@@ -70,7 +70,7 @@ pub struct TrkBox {
 
 /// Where a list of boxes came from, so errors can name the file, the line and the frame.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Source {
+pub(crate) struct Source {
     /// The file.
     pub path: PathBuf,
     /// The number the file gives frame index 0 (1 for MOTChallenge, 0 for JRDB).
@@ -81,7 +81,7 @@ pub struct Source {
 
 impl Source {
     /// An error about the box with file index `row` in frame index `frame`.
-    pub fn error(&self, row: u32, frame: u32, message: &str) -> DataError {
+    pub(crate) fn error(&self, row: u32, frame: u32, message: &str) -> DataError {
         let frame = u64::from(frame) + u64::from(self.frame_base);
         match self.text_rows.then(|| self.line_of_row(row)).flatten() {
             Some(line) => DataError::parse(&self.path, line, format!("frame {frame}: {message}")),
@@ -102,7 +102,7 @@ impl Source {
 
 /// The raw boxes of one sequence.
 #[derive(Debug, Clone, PartialEq)]
-pub struct SeqInput {
+pub(crate) struct SeqInput {
     /// Number of frames (`seqLength`).
     pub num_frames: u32,
     /// Ground-truth boxes, in file order.
@@ -117,7 +117,7 @@ pub struct SeqInput {
 
 /// The boxes of one frame after preprocessing.
 #[derive(Debug, Clone, Copy)]
-pub struct Frame<'a> {
+pub(crate) struct Frame<'a> {
     /// Ground-truth ids in `0..G`.
     pub gt: &'a [u32],
     /// Tracker ids in `0..T`.
@@ -128,14 +128,14 @@ pub struct Frame<'a> {
 
 impl Frame<'_> {
     /// IoU of ground-truth box `i` and tracker box `j` of this frame.
-    pub fn s(&self, i: usize, j: usize) -> f64 {
+    pub(crate) fn s(&self, i: usize, j: usize) -> f64 {
         self.sim[i * self.trk.len() + j]
     }
 }
 
 /// One preprocessed sequence.
 #[derive(Debug, Clone, Default, PartialEq)]
-pub struct SeqData {
+pub(crate) struct SeqData {
     /// Number of frames (`seqLength`), with or without boxes.
     pub num_frames: usize,
     /// Number of distinct ground-truth ids `G`.
@@ -156,7 +156,7 @@ impl SeqData {
     /// Preprocesses `input` as TrackEval does: checks frames and duplicate ids, computes IoUs,
     /// removes tracker boxes on distractors and ignored ground truth (per `preproc`), and
     /// relabels the ids.
-    pub fn build(input: &SeqInput, preproc: Preproc) -> Result<Self> {
+    pub(crate) fn build(input: &SeqInput, preproc: Preproc) -> Result<Self> {
         let f = input.num_frames;
         let gt_order = group_by_frame(&input.gt, |b| (b.frame, b.row), f, &input.gt_source)?;
         let trk_order = group_by_frame(&input.trk, |b| (b.frame, b.row), f, &input.trk_source)?;
@@ -184,7 +184,8 @@ impl SeqData {
     }
 
     /// The boxes of frame index `t` (none when it has none).
-    pub fn frame(&self, t: u32) -> Frame<'_> {
+    #[cfg(test)]
+    pub(crate) fn frame(&self, t: u32) -> Frame<'_> {
         match self.frame_index.binary_search(&t) {
             Ok(i) => self.stored(i),
             Err(_) => Frame {
@@ -197,7 +198,7 @@ impl SeqData {
 
     /// The frames with at least one box before preprocessing, in order; the others add
     /// nothing to any metric.
-    pub fn frames(&self) -> impl Iterator<Item = Frame<'_>> {
+    pub(crate) fn frames(&self) -> impl Iterator<Item = Frame<'_>> {
         (0..self.frame_index.len()).map(|i| self.stored(i))
     }
 
@@ -211,22 +212,22 @@ impl SeqData {
     }
 
     /// Number of ground-truth boxes over the sequence.
-    pub fn num_gt_dets(&self) -> usize {
+    pub(crate) fn num_gt_dets(&self) -> usize {
         self.gt_ids.len()
     }
 
     /// Number of tracker boxes over the sequence.
-    pub fn num_trk_dets(&self) -> usize {
+    pub(crate) fn num_trk_dets(&self) -> usize {
         self.trk_ids.len()
     }
 
     /// Per ground-truth id, the number of frames it appears in.
-    pub fn gt_counts(&self) -> Vec<f64> {
+    pub(crate) fn gt_counts(&self) -> Vec<f64> {
         counts(&self.gt_ids, self.num_gt_ids)
     }
 
     /// Per tracker id, the number of frames it appears in.
-    pub fn trk_counts(&self) -> Vec<f64> {
+    pub(crate) fn trk_counts(&self) -> Vec<f64> {
         counts(&self.trk_ids, self.num_trk_ids)
     }
 }
@@ -310,7 +311,7 @@ fn corners(b: &BBox) -> [f64; 4] {
 
 /// IoU exactly as TrackEval's `_calculate_box_ious`: areas from the corners, and 0 when either
 /// area or the union is at most `eps`.
-pub fn iou(a: &[f64; 4], b: &[f64; 4]) -> f64 {
+pub(crate) fn iou(a: &[f64; 4], b: &[f64; 4]) -> f64 {
     let iw = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
     let ih = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
     let inter = iw * ih;

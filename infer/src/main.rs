@@ -16,7 +16,6 @@ use indicatif::{ProgressBar, ProgressStyle};
 use omnitrack_data::dataset::{self, Format, ReadOptions};
 use omnitrack_data::sequence::Sequence;
 use omnitrack_data::synth::{self, SynthConfig, SynthSequence, SynthSplit};
-use omnitrack_eval::loader;
 use omnitrack_infer::pipeline::{FrameEvent, TrackOptions};
 use omnitrack_infer::run_dir::{self, RUNS_DIR};
 use omnitrack_infer::{
@@ -297,8 +296,8 @@ fn evaluate(input: &Input, out: &Path) -> Result<()> {
         seqs: scored.iter().map(|s| s.name.clone()).collect(),
         threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
-    let jobs = loader::discover_selected(&input.root, out, &options)?;
-    let evaluation = loader::evaluate_jobs(&jobs, &options)?;
+    let jobs = omnitrack_eval::discover_selected(&input.root, out, &options)?;
+    let evaluation = omnitrack_eval::evaluate_jobs(&jobs, &options)?;
     println!("{}", evaluation.table());
     let path = out.join("metrics.json");
     omnitrack_data::durable::write_atomic(&path, evaluation.to_json().as_bytes())?;
