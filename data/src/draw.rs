@@ -57,7 +57,7 @@ pub fn outline(image: &mut RgbImage, a: (i64, i64), b: (i64, i64), colour: Rgb<u
 }
 
 /// Filled rectangle between corners `a` and `b` (inclusive).
-pub fn fill_rect(image: &mut RgbImage, a: (i64, i64), b: (i64, i64), colour: Rgb<u8>) {
+pub(crate) fn fill_rect(image: &mut RgbImage, a: (i64, i64), b: (i64, i64), colour: Rgb<u8>) {
     for y in a.1..=b.1 {
         for x in a.0..=b.0 {
             put(image, x, y, colour);
@@ -76,7 +76,7 @@ pub fn fill_disc(image: &mut RgbImage, cx: i64, cy: i64, r: i64, colour: Rgb<u8>
 
 /// Writes `text` in `colour` with a one-pixel [`INK`] shadow, top-left at `(x, y)`, so that it
 /// reads on any background.
-pub fn draw_text(image: &mut RgbImage, x: i64, y: i64, text: &str, colour: Rgb<u8>) {
+pub(crate) fn draw_text(image: &mut RgbImage, x: i64, y: i64, text: &str, colour: Rgb<u8>) {
     for_each_glyph_pixel(text, |gx, gy| {
         put(image, x + gx + 1, y + gy + 1, INK);
         put(image, x + gx, y + gy, colour);
@@ -120,7 +120,7 @@ pub fn write_png(path: &Path, image: &RgbImage) -> Result<()> {
 }
 
 /// Sets one pixel: x wraps around the panorama, y outside the image is clipped.
-pub fn put(image: &mut RgbImage, x: i64, y: i64, colour: Rgb<u8>) {
+pub(crate) fn put(image: &mut RgbImage, x: i64, y: i64, colour: Rgb<u8>) {
     let (w, h) = (i64::from(image.width()), i64::from(image.height()));
     if w > 0 && (0..h).contains(&y) {
         image.put_pixel(x.rem_euclid(w) as u32, y as u32, colour);

@@ -115,14 +115,16 @@ impl BBox {
 
 /// Horizontal distance between two x positions on a circle of circumference `width`
 /// (the shorter way round), in `[0, W/2]`.
-pub fn circular_dx(a: f64, b: f64, width: f64) -> f64 {
+#[cfg(test)]
+fn circular_dx(a: f64, b: f64, width: f64) -> f64 {
     let d = (a - b).rem_euclid(width);
     d.min(width - d)
 }
 
 /// Distance between the centres of two boxes on a panorama of width `width`: horizontal
 /// distance the shorter way round, vertical distance as usual.
-pub fn circular_center_distance(a: &BBox, b: &BBox, width: f64) -> f64 {
+#[cfg(test)]
+fn circular_center_distance(a: &BBox, b: &BBox, width: f64) -> f64 {
     let (ax, ay) = a.center();
     let (bx, by) = b.center();
     circular_dx(ax, bx, width).hypot(ay - by)

@@ -4,19 +4,28 @@
 //!
 //! Nothing here depends on Burn: the clip pipeline hands out plain `f32` buffers.
 
+#![warn(unreachable_pub)]
+
 pub mod clip;
-pub mod counting_alloc;
+mod counting_alloc;
 pub mod dataset;
 pub mod draw;
 pub mod durable;
-pub mod error;
+mod error;
 pub mod format;
-pub mod geometry;
-pub mod preview;
+mod geometry;
+mod preview;
 pub mod rng;
 pub mod sequence;
 pub mod synth;
-pub mod text;
+mod text;
 
+// Boxes and errors, used by every crate.
 pub use error::{DataError, Result};
 pub use geometry::BBox;
+// Text files read with the file's name in every error.
+pub use text::read_text;
+// `data preview`'s contact sheets.
+pub use preview::write_preview;
+// Heap measurement for tests and benchmarks (installed as their global allocator).
+pub use counting_alloc::CountingAlloc;

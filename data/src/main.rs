@@ -9,10 +9,10 @@ use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use omnitrack_data::dataset::split::{detect_format, read_sequence, select_sequences};
 use omnitrack_data::dataset::{Format, Loaded, ReadOptions};
-use omnitrack_data::preview::write_preview;
 use omnitrack_data::synth::{
     DEFAULT_SEED, DEFAULT_TRAIN_SEQUENCES, SynthConfig, SynthSequence, SynthSplit,
 };
+use omnitrack_data::write_preview;
 
 /// Data-set tools of OmniTrack++: make the synthetic 360° data set, check and preview any
 /// MOTChallenge-layout or JRDB data set.

@@ -14,7 +14,7 @@ use crate::sequence::{Annotation, Sequence};
 const GAP: u32 = 4;
 
 /// Indices of `count` frames spread evenly over a sequence of `len` frames.
-pub fn spread_frames(len: usize, count: usize) -> Vec<usize> {
+pub(crate) fn spread_frames(len: usize, count: usize) -> Vec<usize> {
     let count = count.min(len);
     if count <= 1 {
         return if len > 0 { vec![0] } else { Vec::new() };
@@ -25,7 +25,7 @@ pub fn spread_frames(len: usize, count: usize) -> Vec<usize> {
 /// The frames `indices` of `sequence`, stacked top to bottom, with their annotations drawn.
 /// A frame that cannot be loaded ([`Sequence::load_frame`]) is an error naming it or, with
 /// `skip_bad_frames`, left off the sheet and counted in the returned [`Warnings`].
-pub fn contact_sheet(
+pub(crate) fn contact_sheet(
     sequence: &Sequence,
     indices: &[usize],
     skip_bad_frames: bool,
@@ -71,7 +71,7 @@ fn fit(title: &str, width: u32) -> String {
 }
 
 /// Writes a contact sheet of `count` evenly spread frames of `sequence` as PNG to `path`;
-/// returns the frames left off it (see [`contact_sheet`]).
+/// returns the frames left off it (see `contact_sheet`).
 pub fn write_preview(
     sequence: &Sequence,
     count: usize,
@@ -89,7 +89,7 @@ pub fn write_preview(
 
 /// Draws a box outline in its identity's colour and its id above it (below it when the box
 /// touches the top), wrapping around the 0/360° seam ([`crate::draw`]).
-pub fn draw_annotation(image: &mut RgbImage, a: &Annotation) {
+pub(crate) fn draw_annotation(image: &mut RgbImage, a: &Annotation) {
     let colour = id_colour(a.id);
     draw_box(image, &a.bbox, 1, colour);
     let ((x0, y0), (_, y1)) = pixel_corners(&a.bbox);

@@ -30,12 +30,12 @@ impl Rng {
 
     /// An independent generator for the sub-stream `key` (e.g. one per figure), leaving `self`
     /// untouched.
-    pub fn fork(&self, key: u64) -> Self {
+    pub(crate) fn fork(&self, key: u64) -> Self {
         Self::new(self.state ^ mix64(key.wrapping_add(GAMMA)))
     }
 
     /// The next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
+    pub(crate) fn next_u64(&mut self) -> u64 {
         self.state = self.state.wrapping_add(GAMMA);
         mix64(self.state)
     }
@@ -60,7 +60,7 @@ impl Rng {
     }
 
     /// `true` with probability `p`.
-    pub fn chance(&mut self, p: f64) -> bool {
+    pub(crate) fn chance(&mut self, p: f64) -> bool {
         self.unit() < p
     }
 

@@ -10,7 +10,7 @@ use crate::error::{DataError, Result};
 /// The UTF-8 encoding of U+FEFF, the byte-order mark.
 const BOM: &[u8] = b"\xEF\xBB\xBF";
 
-/// Reads a whole text file, naming it in the error; see [`decode_text`].
+/// Reads a whole text file, naming it in the error; see `decode_text`.
 pub fn read_text(path: &Path) -> Result<String> {
     let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
     decode_text(bytes, path)
@@ -18,7 +18,7 @@ pub fn read_text(path: &Path) -> Result<String> {
 
 /// The text of a file's bytes without a leading byte-order mark. Invalid UTF-8 is an error
 /// naming `path` and the 1-based line of the first bad byte.
-pub fn decode_text(mut bytes: Vec<u8>, path: &Path) -> Result<String> {
+pub(crate) fn decode_text(mut bytes: Vec<u8>, path: &Path) -> Result<String> {
     if bytes.starts_with(BOM) {
         bytes.drain(..BOM.len());
     }
@@ -44,7 +44,7 @@ pub fn decode_text(mut bytes: Vec<u8>, path: &Path) -> Result<String> {
 
 /// Writes a whole text file atomically, creating the parent folders (see
 /// [`write_atomic`]).
-pub fn write_text(path: &Path, text: &str) -> Result<()> {
+pub(crate) fn write_text(path: &Path, text: &str) -> Result<()> {
     write_atomic(path, text.as_bytes())
 }
 

@@ -91,7 +91,7 @@ impl Source {
 
     /// The 1-based line of the `row`-th non-blank line (read again: only on the error path).
     fn line_of_row(&self, row: u32) -> Option<usize> {
-        let text = omnitrack_data::text::read_text(&self.path).ok()?;
+        let text = omnitrack_data::read_text(&self.path).ok()?;
         text.lines()
             .enumerate()
             .filter(|(_, l)| !l.trim().is_empty())

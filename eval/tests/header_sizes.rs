@@ -5,7 +5,7 @@
 use std::path::Path;
 
 use omnitrack_data::BBox;
-use omnitrack_data::counting_alloc::CountingAlloc;
+use omnitrack_data::CountingAlloc;
 use omnitrack_data::format::mot::{self, GtRow, ResultRow, SeqInfo};
 use omnitrack_eval::{Format, Options, evaluate_dirs};
 

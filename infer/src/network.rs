@@ -290,7 +290,7 @@ impl CheckpointFiles {
     /// Reads the files of the checkpoint folder `dir`.
     pub fn read(dir: &Path) -> Result<Self> {
         let state_path = dir.join("state.json");
-        let state = omnitrack_data::text::read_text(&state_path)?;
+        let state = omnitrack_data::read_text(&state_path)?;
         let model_path = dir.join("model.mpk");
         let model = fs::read(&model_path).map_err(|e| InferError::io(&model_path, &e))?;
         Ok(Self {

@@ -25,7 +25,7 @@ use std::time::{Duration, Instant};
 
 use burn::backend::{Autodiff, Flex};
 use burn::tensor::{Distribution, Tensor};
-use omnitrack_data::counting_alloc::CountingAlloc;
+use omnitrack_data::CountingAlloc;
 use omnitrack_model::ops::selective_scan::{
     ScanShape, SelectiveScanError, SelectiveScanInput, reference, selective_scan,
 };

@@ -54,7 +54,7 @@ pub struct LogTable {
 impl LogTable {
     /// Reads a log written by [`CsvLog`]; malformed lines are errors naming file and line.
     pub fn read(path: &Path) -> Result<Self> {
-        let text = omnitrack_data::text::read_text(path)?;
+        let text = omnitrack_data::read_text(path)?;
         let mut reader = csv::ReaderBuilder::new()
             .has_headers(false)
             .flexible(true)

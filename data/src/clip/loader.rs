@@ -58,7 +58,7 @@ impl Window {
 
 /// Clips in a row that [`ClipLoader::next_clip`] leaves out before it gives up with the last
 /// error: a data set whose images are all unreadable then ends instead of looping for ever.
-pub const MAX_SKIPPED_IN_A_ROW: usize = 1000;
+pub(super) const MAX_SKIPPED_IN_A_ROW: usize = 1000;
 
 /// An endless, seeded stream of training clips decoded in background threads.
 pub struct ClipLoader {
@@ -118,7 +118,7 @@ impl ClipLoader {
 
     /// The next clip of the stream. A frame that cannot be loaded is an error naming it, or,
     /// with `skip_bad_frames`, its clip is left out and counted, up to
-    /// [`MAX_SKIPPED_IN_A_ROW`] clips in a row.
+    /// 1000 clips in a row (`MAX_SKIPPED_IN_A_ROW`).
     pub fn next_clip(&mut self) -> Result<Clip> {
         let mut skipped = 0;
         loop {

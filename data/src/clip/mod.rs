@@ -22,11 +22,9 @@ mod stream;
 mod transform;
 
 pub use loader::{ClipLoader, LoaderStats};
-pub use sampler::{ClipSampler, ClipSpec};
+pub(crate) use sampler::{ClipSampler, ClipSpec};
 pub use stream::FrameStream;
-pub use transform::{
-    Augmentation, ClipFrame, IMAGENET_MEAN, IMAGENET_STD, Plan, Target, extended_width,
-};
+pub use transform::{Augmentation, ClipFrame, Plan, Target, extended_width};
 
 use image::RgbImage;
 
@@ -199,7 +197,11 @@ pub struct Clip {
 
 /// Builds the clip `spec` from `sequences`: loads, augments, extends, resizes and normalises
 /// each frame. A frame that cannot be loaded is an error naming its file.
-pub fn build_clip(sequences: &[Sequence], spec: &ClipSpec, config: &ClipConfig) -> Result<Clip> {
+pub(crate) fn build_clip(
+    sequences: &[Sequence],
+    spec: &ClipSpec,
+    config: &ClipConfig,
+) -> Result<Clip> {
     let sequence = sequences.get(spec.sequence).ok_or_else(|| {
         DataError::invalid("clip", format!("no sequence number {}", spec.sequence))
     })?;

@@ -11,7 +11,7 @@ use crate::rng::Rng;
 
 /// The frames of one clip.
 #[derive(Debug, Clone, PartialEq)]
-pub struct ClipSpec {
+pub(crate) struct ClipSpec {
     /// Position of this clip in the stream.
     pub index: u64,
     /// Index of the sequence in the loader's list.
@@ -26,7 +26,7 @@ pub struct ClipSpec {
 
 /// Draws clips from sequences of the given lengths.
 #[derive(Debug, Clone, PartialEq)]
-pub struct ClipSampler {
+pub(crate) struct ClipSampler {
     seed: u64,
     clip_len: usize,
     skip_prob: f64,
@@ -38,7 +38,7 @@ pub struct ClipSampler {
 impl ClipSampler {
     /// A sampler over sequences of `lengths` frames; no sequences, or one with no frames, is
     /// an error.
-    pub fn new(config: &ClipConfig, lengths: &[usize]) -> Result<Self> {
+    pub(crate) fn new(config: &ClipConfig, lengths: &[usize]) -> Result<Self> {
         if lengths.is_empty() || lengths.contains(&0) {
             return Err(DataError::invalid(
                 "clip sampler",
@@ -60,7 +60,7 @@ impl ClipSampler {
     }
 
     /// Clip number `index` of the stream, with augmentation drawn from `augment`.
-    pub fn clip(&self, index: u64, augment: &AugmentConfig) -> ClipSpec {
+    pub(crate) fn clip(&self, index: u64, augment: &AugmentConfig) -> ClipSpec {
         let mut rng = Rng::new(self.seed).fork(index);
         let total = self.cumulative.last().copied().unwrap_or(0);
         let pick = rng.below(total);

@@ -15,9 +15,9 @@ use crate::rng::Rng;
 use crate::sequence::Annotation;
 
 /// ImageNet channel means on the 0–255 scale (RGB), as the reference pipeline uses.
-pub const IMAGENET_MEAN: [f32; 3] = [123.675, 116.28, 103.53];
+pub(crate) const IMAGENET_MEAN: [f32; 3] = [123.675, 116.28, 103.53];
 /// ImageNet channel standard deviations on the 0–255 scale (RGB).
-pub const IMAGENET_STD: [f32; 3] = [58.395, 57.12, 57.375];
+pub(crate) const IMAGENET_STD: [f32; 3] = [58.395, 57.12, 57.375];
 
 /// The augmentation of one clip, identical for all its frames.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -37,7 +37,7 @@ pub struct Augmentation {
 
 impl Augmentation {
     /// No change.
-    pub const IDENTITY: Self = Self {
+    pub(crate) const IDENTITY: Self = Self {
         roll: 0.0,
         flip: false,
         brightness: 1.0,
@@ -58,7 +58,7 @@ impl Augmentation {
     }
 
     /// The box in the augmented panorama, left edge wrapped into `[0, W)`.
-    pub fn apply_to_box(&self, b: BBox, width: u32) -> BBox {
+    pub(crate) fn apply_to_box(&self, b: BBox, width: u32) -> BBox {
         let w = f64::from(width);
         let x = if self.flip { w - b.x - b.w } else { b.x };
         BBox {
@@ -69,7 +69,7 @@ impl Augmentation {
     }
 
     /// The roll in whole columns of a panorama `width` wide.
-    pub fn roll_columns(&self, width: u32) -> u32 {
+    pub(crate) fn roll_columns(&self, width: u32) -> u32 {
         ((self.roll * f64::from(width)).floor() as u32).min(width.saturating_sub(1))
     }
 

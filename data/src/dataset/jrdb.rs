@@ -23,7 +23,7 @@ use crate::format::jrdb::{Occlusion, StitchedFrame, StitchedLabel, read_stitched
 use crate::sequence::{Annotation, Frame, ImageSource, Sequence};
 
 /// JRDB's frame rate.
-pub const JRDB_FRAME_RATE: f64 = 15.0;
+pub(crate) const JRDB_FRAME_RATE: f64 = 15.0;
 
 /// The image folder of sequence `name` under the JRDB split folder `root`.
 pub fn image_dir(root: &Path, name: &str) -> PathBuf {
@@ -38,7 +38,7 @@ pub fn label_path(root: &Path, name: &str) -> PathBuf {
 }
 
 /// The visible fraction standing for a JRDB occlusion level (no attribute: fully visible).
-pub fn visibility_of(occlusion: Option<Occlusion>) -> f32 {
+pub(crate) fn visibility_of(occlusion: Option<Occlusion>) -> f32 {
     match occlusion {
         None | Some(Occlusion::FullyVisible) => 1.0,
         Some(Occlusion::MostlyVisible) => 0.75,
@@ -48,7 +48,7 @@ pub fn visibility_of(occlusion: Option<Occlusion>) -> f32 {
 }
 
 /// Reads sequence `name` of the JRDB split folder `root`.
-pub fn read_jrdb_sequence(root: &Path, name: &str, options: &ReadOptions) -> Result<Loaded> {
+pub(crate) fn read_jrdb_sequence(root: &Path, name: &str, options: &ReadOptions) -> Result<Loaded> {
     let dir = image_dir(root, name);
     let images = numbered_images(&dir)?;
     let label_file = label_path(root, name);

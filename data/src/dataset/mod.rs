@@ -99,7 +99,7 @@ impl Warnings {
 
     /// Records `count` left-out items of one kind (a run of missing images), `err` describing
     /// them all.
-    pub fn note_run(&mut self, err: &DataError, count: u64) {
+    pub(crate) fn note_run(&mut self, err: &DataError, count: u64) {
         self.skipped += usize::try_from(count).unwrap_or(usize::MAX);
         if self.messages.len() < KEPT_MESSAGES {
             self.messages.push(err.to_string());

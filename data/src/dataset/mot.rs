@@ -21,7 +21,7 @@ use crate::sequence::{Annotation, Frame, ImageSource, Sequence};
 use crate::text::read_text;
 
 /// Frame rate assumed when `seqinfo.ini` has no `frameRate`.
-pub const DEFAULT_FRAME_RATE: f64 = 30.0;
+pub(crate) const DEFAULT_FRAME_RATE: f64 = 30.0;
 
 /// Reads the sequence folder `dir`.
 pub fn read_mot_sequence(dir: &Path, options: &ReadOptions) -> Result<Loaded> {

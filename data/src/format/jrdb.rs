@@ -42,7 +42,7 @@ pub enum Occlusion {
 
 impl Occlusion {
     /// Parses the label spelling (`Fully_visible`, …), case-insensitively.
-    pub fn from_label(s: &str) -> Option<Self> {
+    pub(crate) fn from_label(s: &str) -> Option<Self> {
         const NAMES: [(&str, Occlusion); 4] = [
             ("fully_visible", Occlusion::FullyVisible),
             ("mostly_visible", Occlusion::MostlyVisible),
@@ -121,7 +121,7 @@ struct RawAttributes {
 
 /// Parses a `labels_2d_stitched/<seq>.json` text; frames come back sorted by frame number.
 /// `path` is used in error messages only.
-pub fn parse_stitched_labels(text: &str, path: &Path) -> Result<Vec<StitchedFrame>> {
+pub(crate) fn parse_stitched_labels(text: &str, path: &Path) -> Result<Vec<StitchedFrame>> {
     let raw: RawFile =
         serde_json::from_str(text).map_err(|e| DataError::parse(path, e.line(), e.to_string()))?;
     let mut frames = Vec::with_capacity(raw.labels.len());
@@ -237,7 +237,7 @@ impl TrackingRow {
 }
 
 /// Parses JRDB tracking text (at least 10 columns a line). `path` is used in error messages only.
-pub fn parse_tracking(text: &str, path: &Path) -> Result<Vec<TrackingRow>> {
+pub(crate) fn parse_tracking(text: &str, path: &Path) -> Result<Vec<TrackingRow>> {
     parse_rows(text, path, 10, tracking_row)
 }
 

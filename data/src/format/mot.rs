@@ -76,7 +76,7 @@ impl SeqInfo {
     }
 
     /// The image extension, `.jpg` when `imExt` is absent.
-    pub fn image_ext(&self) -> &str {
+    pub(crate) fn image_ext(&self) -> &str {
         self.im_ext.as_deref().unwrap_or(".jpg")
     }
 
@@ -91,7 +91,7 @@ impl SeqInfo {
 ///
 /// At least six columns are required; missing `flag`, `class` and `visibility` default to
 /// 1, −1 and 1.
-pub fn parse_gt(text: &str, path: &Path) -> Result<Vec<GtRow>> {
+pub(crate) fn parse_gt(text: &str, path: &Path) -> Result<Vec<GtRow>> {
     parse_rows(text, path, 6, |f| {
         let (frame, id, bbox) = frame_id_box(f)?;
         let flag = f
@@ -115,7 +115,7 @@ pub fn parse_gt(text: &str, path: &Path) -> Result<Vec<GtRow>> {
 /// Parses tracker result text. `path` is used in error messages only.
 ///
 /// At least six columns are required; a missing confidence defaults to 1.
-pub fn parse_results(text: &str, path: &Path) -> Result<Vec<ResultRow>> {
+pub(crate) fn parse_results(text: &str, path: &Path) -> Result<Vec<ResultRow>> {
     parse_rows(text, path, 6, |f| {
         let (frame, id, bbox) = frame_id_box(f)?;
         let conf = f.get(6).map_or(Ok(1.0), |s| parse_float(s))?;
@@ -180,7 +180,7 @@ pub fn write_results(path: &Path, rows: &[ResultRow]) -> Result<()> {
 /// Parses `seqinfo.ini` text: the keys of the `[Sequence]` section, matched case-insensitively
 /// as Python's `configparser` does. Other sections, `;`/`#` comments and unknown keys are
 /// ignored. A file without a `[Sequence]` section is an error.
-pub fn parse_seqinfo(text: &str, path: &Path) -> Result<SeqInfo> {
+pub(crate) fn parse_seqinfo(text: &str, path: &Path) -> Result<SeqInfo> {
     let mut info = SeqInfo::default();
     let mut section: Option<String> = None;
     let mut seen_sequence = false;

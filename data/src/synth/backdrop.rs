@@ -49,7 +49,7 @@ pub(crate) struct Backdrop {
 
 impl Backdrop {
     /// Draws surroundings from `rng`.
-    pub fn sample(rng: &mut Rng) -> Self {
+    pub(super) fn sample(rng: &mut Rng) -> Self {
         let (blocks, block_of, skyline) = sample_skyline(rng);
         let grounds = [
             [95.0, 95.0, 100.0],
@@ -86,14 +86,14 @@ impl Backdrop {
     }
 
     /// Light falling on things facing world azimuth `azimuth`: brighter towards the sun.
-    pub fn light(&self, azimuth: f64) -> [f64; 3] {
+    pub(super) fn light(&self, azimuth: f64) -> [f64; 3] {
         let k = 0.85 + 0.2 * (azimuth - self.sun_azimuth).cos();
         self.tint.map(|c| c * k)
     }
 
     /// Colour seen at world azimuth `azimuth` (with its cosine and sine) and elevation `elev`
     /// from a camera `cam_height` metres above the ground, before lighting.
-    pub fn colour(
+    pub(super) fn colour(
         &self,
         azimuth: f64,
         cos_sin: (f64, f64),

@@ -132,7 +132,7 @@ pub fn sequence_seed(base: u64, split: SynthSplit, index: u32) -> u64 {
 }
 
 /// The folder name of sequence `index` of `split`.
-pub fn sequence_name(split: SynthSplit, index: u32) -> String {
+pub(crate) fn sequence_name(split: SynthSplit, index: u32) -> String {
     format!("synth-{split}-{index:04}")
 }
 

@@ -34,6 +34,6 @@ mod write;
 
 pub use config::{
     DEFAULT_SEED, DEFAULT_TEST_SEQUENCES, DEFAULT_TRAIN_SEQUENCES, SynthConfig, SynthSplit,
-    sequence_name, sequence_seed,
+    sequence_seed,
 };
 pub use sequence::{SynthSequence, synth_split};

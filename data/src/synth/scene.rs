@@ -61,7 +61,7 @@ impl Figure {
     }
 
     /// Ground position at time `t`, or `None` when the figure is not in the scene.
-    pub fn position(&self, t: f64) -> Option<[f64; 2]> {
+    pub(super) fn position(&self, t: f64) -> Option<[f64; 2]> {
         if t < self.t_enter || t > self.t_exit {
             return None;
         }
@@ -76,12 +76,12 @@ impl Figure {
     }
 
     /// Gait phase in radians (constant while paused, so the legs stop).
-    pub fn step_phase(&self, t: f64) -> f64 {
+    pub(super) fn step_phase(&self, t: f64) -> f64 {
         TAU * self.step_freq * self.walked(t) + self.step_phase
     }
 
     /// Half the stride length in metres (0 while paused).
-    pub fn half_stride(&self, t: f64) -> f64 {
+    pub(super) fn half_stride(&self, t: f64) -> f64 {
         let since = t - self.t_enter;
         let paused = since > self.pause_at && since < self.pause_at + self.pause_len;
         if paused {
@@ -176,7 +176,7 @@ impl Ego {
     }
 
     /// The camera pose at time `t` (seconds).
-    pub fn pose(&self, t: f64) -> Pose {
+    pub(super) fn pose(&self, t: f64) -> Pose {
         let waves: f64 = self
             .yaw_waves
             .iter()
@@ -223,7 +223,7 @@ pub(crate) struct Scene {
 
 impl Scene {
     /// Draws a world from `rng` for a sequence of `config.frames` frames.
-    pub fn sample(rng: &mut Rng, config: &SynthConfig) -> Self {
+    pub(super) fn sample(rng: &mut Rng, config: &SynthConfig) -> Self {
         let ego = Ego::sample(&mut rng.fork(1), config);
         let duration = config.frames as f64 / config.frame_rate;
         // Mean time a figure spends in the ring, to keep about `crowd` of them present at once.

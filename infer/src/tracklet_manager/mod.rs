@@ -77,7 +77,7 @@ impl ManagerConfig {
             path: path.to_path_buf(),
             message,
         };
-        let text = omnitrack_data::text::read_text(path)?;
+        let text = omnitrack_data::read_text(path)?;
         let tree: serde_json::Value =
             serde_json::from_str(&text).map_err(|e| fail(e.to_string()))?;
         refuse_arrays(&tree, "").map_err(fail)?;

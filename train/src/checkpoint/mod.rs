@@ -165,7 +165,7 @@ pub fn read_state(path: &Path) -> Result<TrainState> {
 
 /// A `state.json`'s state and the hashes of its record files, if it records them.
 fn read_state_and_hashes(path: &Path) -> Result<(TrainState, Option<RecordHashes>)> {
-    let text = omnitrack_data::text::read_text(path)?;
+    let text = omnitrack_data::read_text(path)?;
     state::parse(path, &text)
 }
 
