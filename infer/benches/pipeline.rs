@@ -24,7 +24,7 @@ use omnitrack_data::synth::{DEFAULT_SEED, SynthConfig, SynthSequence, SynthSplit
 use omnitrack_infer::network::{InferBackend, NetworkTracker, load};
 use omnitrack_infer::run_dir::given_checkpoint;
 use omnitrack_infer::{FrameModel, Mode, ResolvedCheckpoint, TrackOptions, track_sequence};
-use omnitrack_model::preset::Preset;
+use omnitrack_model::Preset;
 
 struct Options {
     checkpoint: Option<ResolvedCheckpoint>,

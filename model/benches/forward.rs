@@ -10,8 +10,8 @@ use std::time::Instant;
 
 use burn::backend::Flex;
 use burn::tensor::{Distribution, Tensor};
-use omnitrack_model::omnitrack::FrameInput;
-use omnitrack_model::preset::Preset;
+use omnitrack_model::FrameInput;
+use omnitrack_model::Preset;
 
 struct Args {
     preset: Preset,

@@ -4,7 +4,10 @@
 use burn::prelude::*;
 
 /// Clamped inverse sigmoid, `ln(x / (1 − x))` with `x` clamped to `[eps, 1 − eps]`.
-pub fn inverse_sigmoid<B: Backend, const D: usize>(x: Tensor<B, D>, eps: f64) -> Tensor<B, D> {
+pub(crate) fn inverse_sigmoid<B: Backend, const D: usize>(
+    x: Tensor<B, D>,
+    eps: f64,
+) -> Tensor<B, D> {
     let x = x.clamp(eps, 1.0 - eps);
     (x.clone() / (x.neg() + 1.0)).log()
 }
@@ -13,7 +16,7 @@ pub fn inverse_sigmoid<B: Backend, const D: usize>(x: Tensor<B, D>, eps: f64) ->
 ///
 /// # Shapes
 /// - `b`: `[..., 4]` → `[..., 4]`
-pub fn cxcywh_to_xyxy<B: Backend, const D: usize>(b: Tensor<B, D>) -> Tensor<B, D> {
+pub(crate) fn cxcywh_to_xyxy<B: Backend, const D: usize>(b: Tensor<B, D>) -> Tensor<B, D> {
     let [c, s] = halves(b);
     Tensor::cat(vec![c.clone() - s.clone() * 0.5, c + s * 0.5], D - 1)
 }
@@ -22,7 +25,7 @@ pub fn cxcywh_to_xyxy<B: Backend, const D: usize>(b: Tensor<B, D>) -> Tensor<B, 
 ///
 /// # Shapes
 /// - `b`: `[..., 4]` → `[..., 4]`
-pub fn xyxy_to_cxcywh<B: Backend, const D: usize>(b: Tensor<B, D>) -> Tensor<B, D> {
+pub(crate) fn xyxy_to_cxcywh<B: Backend, const D: usize>(b: Tensor<B, D>) -> Tensor<B, D> {
     let [lo, hi] = halves(b);
     Tensor::cat(vec![(lo.clone() + hi.clone()) * 0.5, hi - lo], D - 1)
 }

@@ -53,7 +53,7 @@ impl<B: Backend> FeedbackLoop<B> {
     }
 
     /// The FlexiTrack instances of the current frame from what the frame before carried:
-    /// contents through the ExpertTrack Memory ([`TrackFeedback::next_contents`]), anchors at
+    /// contents through the ExpertTrack Memory (`TrackFeedback::next_contents`), anchors at
     /// the carried boxes. `None` when nothing is carried or the network has no FlexiTrack
     /// instances (the ablation); the memory then keeps its banks until a frame carries again.
     ///
@@ -96,7 +96,7 @@ impl<B: Backend> FeedbackLoop<B> {
 
 /// The per-sequence state of the feedback loop: the memory banks of the live tracklets.
 #[derive(Debug, Clone)]
-pub struct TrackFeedback<B: Backend> {
+pub(crate) struct TrackFeedback<B: Backend> {
     bank: Option<MemoryBank<B>>,
 }
 
@@ -120,7 +120,7 @@ pub struct FeedbackEntry {
 
 impl<B: Backend> TrackFeedback<B> {
     /// Forgets every tracklet (a new sequence or clip).
-    pub fn reset(&mut self) {
+    pub(crate) fn reset(&mut self) {
         self.bank = None;
     }
 
@@ -135,7 +135,7 @@ impl<B: Backend> TrackFeedback<B> {
     ///
     /// # Shapes
     /// - `embeddings`: `[N, d]` with `N = entries.len()` → `[N, d]`
-    pub fn next_contents(
+    pub(crate) fn next_contents(
         &mut self,
         memory: Option<&ExpertTrackMemory<B>>,
         entries: &[FeedbackEntry],

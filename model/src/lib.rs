@@ -4,7 +4,7 @@
 //!
 //! [`OmniTrack`] assembles them; [`Preset`] names the configurations. Per frame the network
 //! takes a [`FrameInput`] (the image and the FlexiTrack queries of the live tracklets, built
-//! by [`TrackFeedback`] from the memory) and gives a [`FrameOutput`]. A checkpoint's network
+//! by [`FeedbackLoop`] from the memory) and gives a [`FrameOutput`]. A checkpoint's network
 //! record is checked against its configuration before loading ([`decode_fitting_record`]) and
 //! against its recorded hash ([`RecordHashes`]). Everything runs on any [`TrackerBackend`], a
 //! backend with the custom ops of [`ops`].
@@ -12,34 +12,46 @@
 //! The transformer, the ExpertTrack Memory and the small layers they share are internal: they
 //! are reached through [`OmniTrackConfig`]'s fields and [`OmniTrack`]'s methods.
 
-pub mod backbone;
+#![cfg_attr(not(feature = "cube"), warn(unreachable_pub))]
+
+mod backbone;
 pub(crate) mod boxes;
 pub mod device;
-pub mod dssm;
-pub mod error;
-pub mod feedback;
+mod dssm;
+mod error;
+mod feedback;
 pub mod host;
-pub mod instances;
+mod instances;
 pub(crate) mod memory;
 pub(crate) mod mlp;
-pub mod omnitrack;
+mod omnitrack;
 pub mod ops;
-pub mod preset;
-pub mod record_hash;
-pub mod record_layout;
-pub mod summary;
+mod preset;
+mod record_hash;
+mod record_layout;
+mod summary;
 pub(crate) mod transformer;
 
 #[cfg(test)]
 pub(crate) mod testing;
 
+// The network, its configuration and presets, and one frame's input and output.
+pub use omnitrack::{FrameInput, FrameOutput, OmniTrack, OmniTrackConfig, check_input_size};
+pub use preset::Preset;
+pub use summary::ParameterSummary;
+// Switches of the backbone and the DynamicSSM block, and BatchNorm statistics.
+pub use backbone::precise_stats::recalibrate;
 pub use backbone::{BatchNormMode, ResNet, TorchvisionLoad, WeightsError};
 pub use dssm::DssmLevels;
-pub use error::ModelError;
-pub use feedback::{FeedbackEntry, TrackFeedback};
+// The queries and the trajectory feedback between frames.
+pub use feedback::{Carried, FeedbackEntry, FeedbackLoop};
 pub use instances::{QueryLayout, TrackQueries};
-pub use omnitrack::{FrameInput, FrameOutput, OmniTrack, OmniTrackConfig};
+// The backend the network runs on.
 pub use ops::TrackerBackend;
-pub use preset::Preset;
-pub use record_hash::{RecordFileError, RecordHashes};
-pub use record_layout::{RecordLayoutError, check_record_fits, decode_fitting_record};
+// Checkpoint records: layout checks, content hashes, decoding on a deep stack.
+pub use record_hash::{RecordFileError, RecordHashes, check_record_file, read_record_file};
+pub use record_layout::{
+    check_record_fits, decode_fitting_record, load_error_message, on_record_stack,
+};
+// Errors.
+pub use error::ModelError;

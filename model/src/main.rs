@@ -4,8 +4,8 @@ use anyhow::Result;
 use burn::backend::NdArray;
 use clap::{Parser, Subcommand};
 
-use omnitrack_model::preset::Preset;
-use omnitrack_model::summary::ParameterSummary;
+use omnitrack_model::ParameterSummary;
+use omnitrack_model::Preset;
 
 /// Inspect the OmniTrack++ network.
 #[derive(Parser, Debug)]

@@ -7,7 +7,7 @@ use burn::tensor::activation::relu;
 
 /// Configuration of an [`Mlp`].
 #[derive(Config, Debug)]
-pub struct MlpConfig {
+pub(crate) struct MlpConfig {
     /// Input width.
     pub d_input: usize,
     /// Width of the hidden layers.
@@ -24,7 +24,7 @@ pub struct MlpConfig {
 
 impl MlpConfig {
     /// Builds the MLP.
-    pub fn init<B: Backend>(&self, device: &B::Device) -> Mlp<B> {
+    pub(crate) fn init<B: Backend>(&self, device: &B::Device) -> Mlp<B> {
         let n = self.layers.max(1);
         let layers = (0..n)
             .map(|i| {
@@ -68,7 +68,7 @@ impl<B: Backend> Mlp<B> {
 
 /// A classification layer whose bias starts every class at probability `prior` (focal-loss
 /// initialisation, Lin et al. 2017), so the first steps are not dominated by background.
-pub fn prior_linear<B: Backend>(
+pub(crate) fn prior_linear<B: Backend>(
     d_input: usize,
     classes: usize,
     prior: f64,

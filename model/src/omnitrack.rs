@@ -24,7 +24,7 @@ use crate::transformer::{
     LayerPrediction,
 };
 
-/// Configuration of the whole network; one per preset ([`crate::preset`]), saved with every
+/// Configuration of the whole network; one per preset ([`Preset`](crate::Preset)), saved with every
 /// checkpoint.
 #[derive(Config, Debug)]
 pub struct OmniTrackConfig {
@@ -39,7 +39,7 @@ pub struct OmniTrackConfig {
     #[config(default = true)]
     pub use_dssm: bool,
     /// Which of S3, S4, S5 carry a DynamicSSM block (Table 7); `None`, as in configurations
-    /// written before the placement could be chosen, is S4 only ([`Self::dssm_levels`]).
+    /// written before the placement could be chosen, is S4 only.
     pub dssm_at: Option<DssmLevels>,
     /// Embedding dimension of the transformer.
     pub d_model: usize,
@@ -92,7 +92,7 @@ fn input_size_problem([h, w]: [usize; 2]) -> Option<String> {
 
 impl OmniTrackConfig {
     /// Where the DynamicSSM blocks sit.
-    pub fn dssm_levels(&self) -> DssmLevels {
+    pub(crate) fn dssm_levels(&self) -> DssmLevels {
         self.dssm_at.unwrap_or_default()
     }
 

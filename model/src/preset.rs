@@ -44,7 +44,7 @@ struct Sizes {
 
 impl Preset {
     /// All presets, smallest first.
-    pub const ALL: [Preset; 3] = [Preset::Tiny, Preset::Small, Preset::Paper];
+    pub(crate) const ALL: [Preset; 3] = [Preset::Tiny, Preset::Small, Preset::Paper];
 
     /// The preset's network configuration.
     pub fn config(self) -> OmniTrackConfig {

@@ -15,12 +15,12 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 /// The algorithm of the hashes this version writes and checks.
-pub const HASH_ALGORITHM: &str = "sha256";
+pub(crate) const HASH_ALGORITHM: &str = "sha256";
 
 /// The hashes of a checkpoint's record files, by file name.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct RecordHashes {
-    /// The algorithm, [`HASH_ALGORITHM`].
+    /// The algorithm, `sha256`.
     pub algorithm: String,
     /// Lower-case hexadecimal hash of each file, by its name in the checkpoint folder.
     pub files: BTreeMap<String, String>,

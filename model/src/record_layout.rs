@@ -59,7 +59,7 @@ pub fn decode_fitting_record<B: Backend, M: Module<B>>(
 const RECORD_STACK_BYTES: usize = 64 << 20;
 
 /// Runs `work` (encoding or decoding a record) on its own thread with a
-/// [`RECORD_STACK_BYTES`] stack (reserved, not touched, until used), so that saving and
+/// `RECORD_STACK_BYTES` stack (reserved, not touched, until used), so that saving and
 /// loading records work from any thread. A panic inside `work` goes on in the caller; a
 /// thread that cannot be started is an error.
 pub fn on_record_stack<T: Send>(work: impl FnOnce() -> T + Send) -> Result<T, String> {

@@ -8,7 +8,7 @@ use burn::tensor::backend::AutodiffBackend;
 use burn_store::ModuleSnapshot;
 
 /// The autodiff backend the gradient tests run on.
-pub type TestAutodiff = Autodiff<NdArray<f32>>;
+pub(crate) type TestAutodiff = Autodiff<NdArray<f32>>;
 
 struct GradCheck<'a> {
     grads: &'a <TestAutodiff as AutodiffBackend>::Gradients,
@@ -52,7 +52,7 @@ impl ModuleVisitor<TestAutodiff> for GradCheck<'_> {
 /// Asserts that every trainable parameter of `module` has a finite, non-zero gradient and returns
 /// how many parameter tensors were checked (all but the attention key biases Burn adds, which
 /// cannot learn).
-pub fn assert_every_param_has_grad<M: Module<TestAutodiff>>(
+pub(crate) fn assert_every_param_has_grad<M: Module<TestAutodiff>>(
     module: &M,
     grads: &<TestAutodiff as AutodiffBackend>::Gradients,
 ) -> usize {
@@ -72,7 +72,7 @@ pub fn assert_every_param_has_grad<M: Module<TestAutodiff>>(
 }
 
 /// Copies every tensor of `from` into `to` (same architecture, possibly another backend).
-pub fn copy_weights<B1, B2, M1, M2>(from: &M1, to: &mut M2)
+pub(crate) fn copy_weights<B1, B2, M1, M2>(from: &M1, to: &mut M2)
 where
     B1: Backend,
     B2: Backend,
@@ -89,7 +89,7 @@ where
 /// Adds N(0, std) noise to every trainable float parameter: a network one step past its
 /// initialisation, where zero-initialised heads no longer hide the layers before them from the
 /// gradient.
-pub fn jitter_params<B: Backend, M: Module<B>>(module: M, std: f64) -> M {
+pub(crate) fn jitter_params<B: Backend, M: Module<B>>(module: M, std: f64) -> M {
     struct Jitter(f64);
     impl<B: Backend> burn::module::ModuleMapper<B> for Jitter {
         fn map_float<const D: usize>(&mut self, param: Param<Tensor<B, D>>) -> Param<Tensor<B, D>> {

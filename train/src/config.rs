@@ -4,10 +4,10 @@
 use std::path::{Path, PathBuf};
 
 use omnitrack_data::clip::{AugmentConfig, ClipConfig, JRDB_EXTEND_FRACTION};
-use omnitrack_model::backbone::BatchNormMode;
-use omnitrack_model::dssm::DssmLevels;
-use omnitrack_model::omnitrack::OmniTrackConfig;
-use omnitrack_model::preset::Preset;
+use omnitrack_model::BatchNormMode;
+use omnitrack_model::DssmLevels;
+use omnitrack_model::OmniTrackConfig;
+use omnitrack_model::Preset;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
@@ -91,7 +91,7 @@ pub struct TrainConfig {
     pub workers: usize,
     /// Training frames over which the backbone's BatchNorm statistics are re-estimated before
     /// each validation, and so before the best and the last checkpoint
-    /// (`omnitrack_model::backbone::precise_stats`); 0 keeps the running averages.
+    /// (`omnitrack_model::precise_stats`); 0 keeps the running averages.
     #[serde(default = "default_calibration_frames")]
     pub bn_calibration_frames: usize,
     /// Checkpoint folder whose network the run started from (fine-tuning); `None`: a fresh

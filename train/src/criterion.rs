@@ -7,9 +7,9 @@
 
 use burn::prelude::*;
 use burn::tensor::activation::sigmoid;
+use omnitrack_model::FrameOutput;
+use omnitrack_model::QueryLayout;
 use omnitrack_model::host;
-use omnitrack_model::instances::QueryLayout;
-use omnitrack_model::omnitrack::FrameOutput;
 use serde::{Deserialize, Serialize};
 
 use crate::Result;

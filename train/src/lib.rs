@@ -90,10 +90,10 @@ pub enum TrainError {
     Schedule(String),
     /// The network could not be built or run.
     #[error(transparent)]
-    Model(#[from] omnitrack_model::error::ModelError),
+    Model(#[from] omnitrack_model::ModelError),
     /// Backbone weights could not be loaded (the message names the file and the tensor).
     #[error(transparent)]
-    Weights(#[from] omnitrack_model::backbone::WeightsError),
+    Weights(#[from] omnitrack_model::WeightsError),
     /// A data set or image could not be read (the message names the file and line).
     #[error(transparent)]
     Data(#[from] omnitrack_data::DataError),
@@ -140,8 +140,8 @@ pub enum TrainError {
     },
 }
 
-impl From<omnitrack_model::record_hash::RecordFileError> for TrainError {
-    fn from(e: omnitrack_model::record_hash::RecordFileError) -> Self {
+impl From<omnitrack_model::RecordFileError> for TrainError {
+    fn from(e: omnitrack_model::RecordFileError) -> Self {
         TrainError::Record {
             path: e.path,
             message: e.problem.to_string(),

@@ -6,7 +6,7 @@ use burn::optim::adaptor::OptimizerAdaptor;
 use burn::optim::{AdamW, AdamWConfig, GradientsParams, Optimizer};
 use burn::prelude::*;
 use burn::tensor::backend::AutodiffBackend;
-use omnitrack_model::omnitrack::OmniTrack;
+use omnitrack_model::OmniTrack;
 use serde::{Deserialize, Serialize};
 
 /// Optimizer settings.

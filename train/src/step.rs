@@ -11,11 +11,11 @@
 use burn::prelude::*;
 use burn::tensor::backend::AutodiffBackend;
 use omnitrack_data::clip::{Clip, ClipFrame};
-use omnitrack_model::feedback::{Carried, FeedbackEntry, FeedbackLoop};
+use omnitrack_model::TrackQueries;
 use omnitrack_model::host;
-use omnitrack_model::instances::TrackQueries;
-use omnitrack_model::omnitrack::{FrameInput, OmniTrack};
 use omnitrack_model::ops::TrackerBackend;
+use omnitrack_model::{Carried, FeedbackEntry, FeedbackLoop};
+use omnitrack_model::{FrameInput, OmniTrack};
 
 use crate::criterion::{CriterionConfig, FrameLoss, last_scores};
 use crate::loss::LossValues;
@@ -108,7 +108,7 @@ fn key_id(key: TrackKey) -> u64 {
 }
 
 fn next_carry<B: AutodiffBackend>(
-    output: &omnitrack_model::omnitrack::FrameOutput<B>,
+    output: &omnitrack_model::FrameOutput<B>,
     loss: &FrameLoss<B>,
 ) -> Option<Carry<B>> {
     if loss.carried.is_empty() {

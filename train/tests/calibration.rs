@@ -6,9 +6,9 @@ mod common;
 use std::path::Path;
 
 use common::{B, Notes, on_disk, synthetic_on_disk, tiny_config, trained};
-use omnitrack_model::backbone::ResNet;
-use omnitrack_model::backbone::precise_stats::recalibrate;
-use omnitrack_model::omnitrack::OmniTrack;
+use omnitrack_model::OmniTrack;
+use omnitrack_model::ResNet;
+use omnitrack_model::recalibrate;
 use omnitrack_train::config::TrainConfig;
 use omnitrack_train::data::RunData;
 use omnitrack_train::step::image_tensor;

@@ -17,8 +17,8 @@ use burn::module::{Module, ModuleVisitor, Param};
 use burn::prelude::*;
 use common::B;
 use omnitrack_data::rng::Rng;
-use omnitrack_model::omnitrack::OmniTrack;
-use omnitrack_model::preset::Preset;
+use omnitrack_model::OmniTrack;
+use omnitrack_model::Preset;
 use omnitrack_train::checkpoint::{self, BEST_DIR, CHECKPOINT_DIR, STATE_FILE};
 use omnitrack_train::optim::TrainOptimizer;
 

@@ -10,8 +10,8 @@ use burn::backend::NdArray;
 use burn::module::{ModuleVisitor, Param};
 use burn::prelude::*;
 use common::{B, Silent, flatten, tiny_config, trained};
-use omnitrack_model::backbone::{BatchNormMode, ResNet, TorchvisionLoad};
-use omnitrack_model::omnitrack::OmniTrack;
+use omnitrack_model::OmniTrack;
+use omnitrack_model::{BatchNormMode, ResNet, TorchvisionLoad};
 use omnitrack_train::config::{BackboneWeights, NetworkChange, TrainConfig};
 use omnitrack_train::trainer::Trainer;
 

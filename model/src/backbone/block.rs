@@ -22,7 +22,7 @@ pub enum BlockKind {
 
 impl BlockKind {
     /// Output channels of a block relative to its inner width (1 for basic, 4 for bottleneck).
-    pub fn expansion(self) -> usize {
+    pub(crate) fn expansion(self) -> usize {
         match self {
             Self::Basic => 1,
             Self::Bottleneck => 4,

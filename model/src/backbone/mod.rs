@@ -7,13 +7,13 @@
 //!   stages are [`block::ResidualBlock`]s with their BatchNorms in a [`norm::BatchNormMode`].
 
 pub(crate) mod batch_stats;
-pub mod block;
-pub mod norm;
-pub mod precise_stats;
-pub mod resnet;
-pub mod torchvision;
+pub(crate) mod block;
+pub(crate) mod norm;
+pub(crate) mod precise_stats;
+pub(crate) mod resnet;
+pub(crate) mod torchvision;
 
-pub use block::BlockKind;
 pub use norm::BatchNormMode;
-pub use resnet::{ResNet, ResNetConfig, ResNetDepth, ResNetError, ResNetFeatures};
+pub use resnet::ResNet;
+pub(crate) use resnet::{ResNetConfig, ResNetDepth, ResNetError};
 pub use torchvision::{TorchvisionLoad, WeightsError};

@@ -52,7 +52,7 @@ impl ResNetDepth {
     }
 
     /// Output channels of a block relative to its inner width (1 for basic, 4 for bottleneck).
-    pub fn expansion(self) -> usize {
+    pub(crate) fn expansion(self) -> usize {
         self.block().expansion()
     }
 }
@@ -178,7 +178,8 @@ impl<B: Backend> ResNet<B> {
 
     /// Switches the BatchNorm behaviour, e.g. to [`BatchNormMode::FrozenStats`] after loading
     /// pretrained weights.
-    pub fn with_norm_mode(mut self, mode: BatchNormMode) -> Self {
+    #[cfg(test)]
+    pub(crate) fn with_norm_mode(mut self, mode: BatchNormMode) -> Self {
         self.norm_mode = mode;
         self
     }

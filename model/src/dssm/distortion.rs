@@ -8,7 +8,7 @@ use burn::tensor::activation::{gelu, sigmoid};
 
 /// Configuration of a [`DistortionEstimator`].
 #[derive(Config, Debug)]
-pub struct DistortionEstimatorConfig {
+pub(crate) struct DistortionEstimatorConfig {
     /// Channels of the feature map (D and S have the same).
     pub channels: usize,
 }
@@ -51,7 +51,7 @@ pub struct DistortionEstimator<B: Backend> {
 
 impl DistortionEstimatorConfig {
     /// Initialises both heads with Burn's default conv initialisation.
-    pub fn init<B: Backend>(&self, device: &B::Device) -> DistortionEstimator<B> {
+    pub(crate) fn init<B: Backend>(&self, device: &B::Device) -> DistortionEstimator<B> {
         DistortionEstimator {
             distortion: LightHead::new(self.channels, device),
             scale: LightHead::new(self.channels, device),

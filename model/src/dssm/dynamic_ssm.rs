@@ -111,7 +111,7 @@ pub(crate) mod tests {
 
     /// Walks a module's trainable parameters and names (by module path) those whose gradient
     /// is missing or all zero. Running statistics (not trainable) are skipped.
-    pub struct GradientAudit<'a, B: AutodiffBackend> {
+    pub(crate) struct GradientAudit<'a, B: AutodiffBackend> {
         pub grads: &'a B::Gradients,
         pub total: usize,
         pub missing: Vec<String>,
@@ -119,7 +119,7 @@ pub(crate) mod tests {
     }
 
     impl<'a, B: AutodiffBackend> GradientAudit<'a, B> {
-        pub fn new(grads: &'a B::Gradients) -> Self {
+        pub(crate) fn new(grads: &'a B::Gradients) -> Self {
             GradientAudit {
                 grads,
                 total: 0,
@@ -157,7 +157,7 @@ pub(crate) mod tests {
     /// Gives the zero-initialised offset and mask predictors random weights. At zero (their
     /// DCNv2 initialisation) no gradient passes back to the distortion estimator until the
     /// first update has moved them, so the audit runs on a block one step past initialisation.
-    pub fn wake_predictors<B: Backend>(mut block: DynamicSsm<B>) -> DynamicSsm<B> {
+    pub(crate) fn wake_predictors<B: Backend>(mut block: DynamicSsm<B>) -> DynamicSsm<B> {
         if let Some(r) = block.refinement.as_mut() {
             let dev = r.offset.weight.val().device();
             let random = |dims: [usize; 4]| {

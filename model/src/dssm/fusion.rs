@@ -9,7 +9,7 @@ use burn::tensor::activation::gelu;
 
 /// Configuration of a [`FeatureFusion`].
 #[derive(Config, Debug)]
-pub struct FeatureFusionConfig {
+pub(crate) struct FeatureFusionConfig {
     /// Channels of S4, of Z* and of the output.
     pub channels: usize,
 }
@@ -53,7 +53,7 @@ pub struct FeatureFusion<B: Backend> {
 
 impl FeatureFusionConfig {
     /// Initialises both convolutions with Burn's defaults.
-    pub fn init<B: Backend>(&self, device: &B::Device) -> FeatureFusion<B> {
+    pub(crate) fn init<B: Backend>(&self, device: &B::Device) -> FeatureFusion<B> {
         let c = self.channels;
         FeatureFusion {
             residual: ConvBnAct::new([c, c], 3, device),

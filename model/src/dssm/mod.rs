@@ -12,13 +12,14 @@
 //! Fig. 4, the block, stage by stage — [`dynamic_ssm::DynamicSsm::forward`]; its place among the
 //! encoder's input levels (the S3/S4/S5 ablation of Sec. 5.3) — `placement::apply_placed`.
 
-pub mod distortion;
-pub mod dynamic_ssm;
-pub mod fusion;
-pub mod placement;
-pub mod refinement;
-pub mod s6;
+pub(crate) mod distortion;
+pub(crate) mod dynamic_ssm;
+pub(crate) mod fusion;
+pub(crate) mod placement;
+pub(crate) mod refinement;
+pub(crate) mod s6;
 
-pub use dynamic_ssm::{DynamicSsm, DynamicSsmConfig};
+pub(crate) use dynamic_ssm::{DynamicSsm, DynamicSsmConfig};
+pub use placement::DssmLevels;
+pub(crate) use placement::DynamicSsmPlacementConfig;
 pub(crate) use placement::apply_placed;
-pub use placement::{DssmLevels, DynamicSsmPlacementConfig};

@@ -90,7 +90,7 @@ impl fmt::Display for DssmLevels {
 
 /// Configuration of the DynamicSSM blocks of a network.
 #[derive(Config, Debug)]
-pub struct DynamicSsmPlacementConfig {
+pub(crate) struct DynamicSsmPlacementConfig {
     /// Channels of S3, S4, S5.
     pub channels: [usize; 3],
     /// Which of S3, S4, S5 get a block.
@@ -102,7 +102,7 @@ pub struct DynamicSsmPlacementConfig {
 
 impl DynamicSsmPlacementConfig {
     /// One block per selected level, `None` for the others, in the order S3, S4, S5.
-    pub fn init<B: Backend>(&self, device: &B::Device) -> [Option<DynamicSsm<B>>; 3] {
+    pub(crate) fn init<B: Backend>(&self, device: &B::Device) -> [Option<DynamicSsm<B>>; 3] {
         std::array::from_fn(|i| {
             self.levels.0[i].then(|| {
                 DynamicSsmConfig {

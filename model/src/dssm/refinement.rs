@@ -24,7 +24,7 @@ const KERNEL: usize = 3;
 
 /// Configuration of a [`DistortionAwareRefinement`].
 #[derive(Config, Debug)]
-pub struct DistortionAwareRefinementConfig {
+pub(crate) struct DistortionAwareRefinementConfig {
     /// Channels of S4 and of the cue.
     pub channels: usize,
 }
@@ -42,7 +42,7 @@ pub struct DistortionAwareRefinement<B: Backend> {
 
 impl DistortionAwareRefinementConfig {
     /// Initialises the predictors at zero and the deformable conv with Burn's default.
-    pub fn init<B: Backend>(&self, device: &B::Device) -> DistortionAwareRefinement<B> {
+    pub(crate) fn init<B: Backend>(&self, device: &B::Device) -> DistortionAwareRefinement<B> {
         let taps = KERNEL * KERNEL;
         let same = PaddingConfig2d::Explicit(1, 1, 1, 1);
         let predictor = |out: usize| {

@@ -22,7 +22,7 @@ pub(crate) const DIRECTIONS: usize = 4;
 
 /// Configuration of a [`DirectionalS6`] layer.
 #[derive(Config, Debug)]
-pub struct DirectionalS6Config {
+pub(crate) struct DirectionalS6Config {
     /// Channels of the input and output feature map.
     pub d_model: usize,
     /// State size N of each channel.
@@ -79,13 +79,13 @@ pub struct DirectionalS6<B: Backend> {
 
 impl DirectionalS6Config {
     /// Rank of the Δ projection.
-    pub fn rank(&self) -> usize {
+    pub(crate) fn rank(&self) -> usize {
         self.dt_rank.unwrap_or(self.d_model.div_ceil(16)).max(1)
     }
 
     /// Initialises the layer as Mamba: `A_log = ln(1..N)`, `D = 1`, Δ bias = softplus⁻¹ of a
     /// log-uniform time step in `[dt_min, dt_max]`, projections uniform with Linear's bound.
-    pub fn init<B: Backend>(&self, device: &B::Device) -> DirectionalS6<B> {
+    pub(crate) fn init<B: Backend>(&self, device: &B::Device) -> DirectionalS6<B> {
         let (d_inner, n, r) = (self.expand * self.d_model, self.d_state, self.rank());
         let kd = DIRECTIONS * d_inner;
         let uniform = |dims: [usize; 3], bound: f64| {

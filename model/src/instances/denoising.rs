@@ -72,7 +72,7 @@ pub struct DenoisingQueries<B: Backend> {
 
 impl<B: Backend> DenoisingInstances<B> {
     /// Number of groups for a frame with `objects` ground-truth boxes.
-    pub fn groups_for(&self, objects: usize) -> usize {
+    pub(crate) fn groups_for(&self, objects: usize) -> usize {
         (self.max_queries / (2 * objects.max(1))).clamp(1, self.max_groups)
     }
 

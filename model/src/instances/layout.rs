@@ -33,7 +33,7 @@ impl QueryLayout {
     }
 
     /// Number of denoising queries, `2 · groups · group_size`.
-    pub fn denoising_len(&self) -> usize {
+    pub(crate) fn denoising_len(&self) -> usize {
         2 * self.dn_groups * self.dn_group_size
     }
 
@@ -59,7 +59,8 @@ impl QueryLayout {
     }
 
     /// Query index of the negative denoising copy of ground-truth object `gt` in group `group`.
-    pub fn dn_negative(&self, group: usize, gt: usize) -> usize {
+    #[cfg(test)]
+    pub(crate) fn dn_negative(&self, group: usize, gt: usize) -> usize {
         self.dn_positive(group, gt) + self.dn_group_size
     }
 
@@ -78,7 +79,10 @@ impl QueryLayout {
     ///
     /// # Shapes
     /// - returns `[len, len]`
-    pub fn attention_mask<B: Backend>(&self, device: &B::Device) -> Option<Tensor<B, 2, Bool>> {
+    pub(crate) fn attention_mask<B: Backend>(
+        &self,
+        device: &B::Device,
+    ) -> Option<Tensor<B, 2, Bool>> {
         if self.dn_groups == 0 {
             return None;
         }

@@ -8,7 +8,7 @@ use burn::tensor::activation::sigmoid;
 
 /// Configuration of [`LearnableInstances`].
 #[derive(Config, Debug)]
-pub struct LearnableInstancesConfig {
+pub(crate) struct LearnableInstancesConfig {
     /// Number of instances N_q.
     pub count: usize,
     /// Embedding dimension.
@@ -18,7 +18,7 @@ pub struct LearnableInstancesConfig {
 impl LearnableInstancesConfig {
     /// Builds the instances: contents from N(0, 1), anchor logits uniform in [−2, 2] (centres
     /// spread over the image, sizes 12–88 % of it).
-    pub fn init<B: Backend>(&self, device: &B::Device) -> LearnableInstances<B> {
+    pub(crate) fn init<B: Backend>(&self, device: &B::Device) -> LearnableInstances<B> {
         LearnableInstances {
             content: Initializer::Normal {
                 mean: 0.0,

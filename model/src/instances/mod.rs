@@ -18,14 +18,15 @@
 //! [`denoising::DenoisingInstances::build`], kept apart by
 //! [`layout::QueryLayout::attention_mask`].
 
-pub mod denoising;
-pub mod flexitrack;
-pub mod layout;
-pub mod learnable;
-pub mod query_selection;
+pub(crate) mod denoising;
+pub(crate) mod flexitrack;
+pub(crate) mod layout;
+pub(crate) mod learnable;
+pub(crate) mod query_selection;
 
-pub use denoising::{DenoisingConfig, DenoisingInstances, DenoisingQueries};
-pub use flexitrack::{FlexiTrackInstances, FlexiTrackInstancesConfig, TrackQueries};
+pub(crate) use denoising::{DenoisingConfig, DenoisingInstances, DenoisingQueries};
+pub use flexitrack::TrackQueries;
+pub(crate) use flexitrack::{FlexiTrackInstances, FlexiTrackInstancesConfig};
 pub use layout::QueryLayout;
-pub use learnable::{LearnableInstances, LearnableInstancesConfig};
-pub use query_selection::{Proposals, QuerySelection, QuerySelectionConfig, Selection};
+pub(crate) use learnable::{LearnableInstances, LearnableInstancesConfig};
+pub(crate) use query_selection::{Proposals, QuerySelection, QuerySelectionConfig};

@@ -13,7 +13,7 @@ use crate::mlp::{Mlp, MlpConfig, prior_linear};
 
 /// Configuration of [`QuerySelection`].
 #[derive(Config, Debug)]
-pub struct QuerySelectionConfig {
+pub(crate) struct QuerySelectionConfig {
     /// Embedding dimension.
     pub d_model: usize,
     /// Learnable instances selected per frame (N_q).
@@ -29,7 +29,7 @@ pub struct QuerySelectionConfig {
 
 impl QuerySelectionConfig {
     /// Builds the proposal heads.
-    pub fn init<B: Backend>(&self, device: &B::Device) -> QuerySelection<B> {
+    pub(crate) fn init<B: Backend>(&self, device: &B::Device) -> QuerySelection<B> {
         let d = self.d_model;
         QuerySelection {
             output: LinearConfig::new(d, d).init(device),
@@ -76,11 +76,6 @@ pub struct Selection<B: Backend> {
 }
 
 impl<B: Backend> QuerySelection<B> {
-    /// Number of learnable instances per frame.
-    pub fn num_queries(&self) -> usize {
-        self.num_queries
-    }
-
     /// Proposes a box per token and selects the `min(N_q, S)` best-scored tokens.
     ///
     /// # Shapes

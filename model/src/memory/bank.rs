@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use super::hierarchical_controller::Placement;
 
 /// Identity of a tracklet, as the tracklet manager numbers them.
-pub type TrackletId = u64;
+pub(crate) type TrackletId = u64;
 
 /// Errors of the ExpertTrack Memory.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -131,7 +131,8 @@ impl<B: Backend> MemoryBank<B> {
     }
 
     /// The slots of a tracklet (`n_m` of them, `None` where empty).
-    pub fn slots(&self, id: TrackletId) -> Result<&[Option<SlotEntry>], MemoryError> {
+    #[cfg(test)]
+    pub(crate) fn slots(&self, id: TrackletId) -> Result<&[Option<SlotEntry>], MemoryError> {
         Ok(&self.slots[self.row(id)?])
     }
 

@@ -115,7 +115,7 @@ pub struct MemoryOutput<B: Backend> {
 
 impl<B: Backend> ExpertTrackMemory<B> {
     /// An empty bank sized for this module.
-    pub fn new_bank(&self, device: &B::Device) -> Result<MemoryBank<B>, MemoryError> {
+    pub(crate) fn new_bank(&self, device: &B::Device) -> Result<MemoryBank<B>, MemoryError> {
         MemoryBank::new(self.bank_size, self.d_model, device)
     }
 
@@ -190,7 +190,7 @@ impl<B: Backend> ExpertTrackMemory<B> {
 ///
 /// # Shapes
 /// - `balance`: `[n, 1]`, `shared`, `personalized`: `[n, d]` → `[n, d]`
-pub fn fuse<B: Backend>(
+pub(crate) fn fuse<B: Backend>(
     balance: Tensor<B, 2>,
     shared: Tensor<B, 2>,
     personalized: Tensor<B, 2>,

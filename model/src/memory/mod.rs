@@ -20,15 +20,15 @@
 //! Per frame: [`ExpertTrackMemory::write`] stores each live tracklet's decoder embedding, then
 //! [`ExpertTrackMemory::forward`] reads the banks with those embeddings as queries.
 
-pub mod bank;
-pub mod expert_track;
-pub mod hierarchical_controller;
-pub mod moe;
-pub mod router;
-pub mod selector;
+pub(crate) mod bank;
+pub(crate) mod expert_track;
+pub(crate) mod hierarchical_controller;
+pub(crate) mod moe;
+pub(crate) mod router;
+pub(crate) mod selector;
 
-pub use bank::{MemoryBank, MemoryError, TrackletId};
-pub use expert_track::{ExpertTrackMemory, ExpertTrackMemoryConfig};
+pub(crate) use bank::{MemoryBank, MemoryError, TrackletId};
+pub(crate) use expert_track::{ExpertTrackMemory, ExpertTrackMemoryConfig};
 
 /// Score given to empty bank slots before a softmax: far below any real score, but finite so a
 /// bank with no entry yields uniform weights over zero vectors instead of NaN.

@@ -8,7 +8,7 @@ use burn::tensor::activation::{gelu, softmax};
 
 /// Configuration of a [`SharedMoe`].
 #[derive(Config, Debug)]
-pub struct SharedMoeConfig {
+pub(crate) struct SharedMoeConfig {
     /// Embedding dimension d.
     pub d_model: usize,
     /// Number of experts n_e.
@@ -20,7 +20,7 @@ pub struct SharedMoeConfig {
 impl SharedMoeConfig {
     /// Builds the experts with PyTorch-`Linear`-style uniform initialisation and routing keys drawn
     /// from N(0, 1).
-    pub fn init<B: Backend>(&self, device: &B::Device) -> SharedMoe<B> {
+    pub(crate) fn init<B: Backend>(&self, device: &B::Device) -> SharedMoe<B> {
         let (e, d, h) = (self.n_experts, self.d_model, self.d_hidden);
         let uniform = |shape: Vec<usize>, fan_in: usize| {
             let bound = 1.0 / (fan_in as f64).sqrt();
@@ -67,7 +67,7 @@ pub struct MoeOutput<B: Backend> {
 
 impl<B: Backend> SharedMoe<B> {
     /// Number of experts n_e.
-    pub fn n_experts(&self) -> usize {
+    pub(crate) fn n_experts(&self) -> usize {
         self.keys.dims()[0]
     }
 
@@ -89,14 +89,14 @@ impl<B: Backend> SharedMoe<B> {
     }
 
     /// `α`, `[n, n_e]`.
-    pub fn routing_weights(&self, query: Tensor<B, 2>) -> Tensor<B, 2> {
+    pub(crate) fn routing_weights(&self, query: Tensor<B, 2>) -> Tensor<B, 2> {
         let d = query.dims()[1];
         let scores = query.matmul(self.keys.val().transpose()) / (d as f64).sqrt();
         softmax(scores, 1)
     }
 
     /// Every expert applied to every query, `E_k(q)`: `[n, d]` → `[n, n_e, d]`.
-    pub fn experts(&self, query: Tensor<B, 2>) -> Tensor<B, 3> {
+    pub(crate) fn experts(&self, query: Tensor<B, 2>) -> Tensor<B, 3> {
         let [n, d] = query.dims();
         let e = self.n_experts();
         let x = query.unsqueeze_dim::<3>(0).expand([e, n, d]);

@@ -9,7 +9,7 @@ use super::EMPTY_SLOT_SCORE;
 
 /// Configuration of a [`MemoryRouter`].
 #[derive(Config, Debug)]
-pub struct MemoryRouterConfig {
+pub(crate) struct MemoryRouterConfig {
     /// Embedding dimension.
     pub d_model: usize,
     /// Entries routed per query, K_r.
@@ -18,7 +18,7 @@ pub struct MemoryRouterConfig {
 
 impl MemoryRouterConfig {
     /// Builds the router.
-    pub fn init<B: Backend>(&self, device: &B::Device) -> MemoryRouter<B> {
+    pub(crate) fn init<B: Backend>(&self, device: &B::Device) -> MemoryRouter<B> {
         MemoryRouter {
             query: LinearConfig::new(self.d_model, self.d_model).init(device),
             // A key bias adds the same score to every entry of a query, which neither top-K nor
@@ -54,11 +54,6 @@ pub struct Routed<B: Backend> {
 }
 
 impl<B: Backend> MemoryRouter<B> {
-    /// K_r.
-    pub fn top_k(&self) -> usize {
-        self.top_k
-    }
-
     /// Routes each query to its bank.
     ///
     /// # Shapes

@@ -9,14 +9,14 @@ use super::EMPTY_SLOT_SCORE;
 
 /// Configuration of a [`GatedSelector`].
 #[derive(Config, Debug)]
-pub struct GatedSelectorConfig {
+pub(crate) struct GatedSelectorConfig {
     /// Embedding dimension d.
     pub d_model: usize,
 }
 
 impl GatedSelectorConfig {
     /// Builds the selector.
-    pub fn init<B: Backend>(&self, device: &B::Device) -> GatedSelector<B> {
+    pub(crate) fn init<B: Backend>(&self, device: &B::Device) -> GatedSelector<B> {
         let d = self.d_model;
         GatedSelector {
             query: LinearConfig::new(d, d).init(device),

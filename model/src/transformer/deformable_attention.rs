@@ -15,7 +15,7 @@ use crate::ops::bilinear_sampling::BilinearSamplingBackend;
 
 /// Configuration of a [`MultiScaleDeformableAttention`].
 #[derive(Config, Debug)]
-pub struct MultiScaleDeformableAttentionConfig {
+pub(crate) struct MultiScaleDeformableAttentionConfig {
     /// Embedding width d (a multiple of `n_heads`).
     pub d_model: usize,
     /// Number of attention heads.
@@ -31,7 +31,7 @@ impl MultiScaleDeformableAttentionConfig {
     /// biases pointing head h towards the direction `θ_h = 2πh/n_heads` (scaled so the larger
     /// component is 1) at distance `point + 1`; attention weights and biases 0 (uniform mixing);
     /// Xavier-uniform value and output projections with zero biases.
-    pub fn init<B: Backend>(
+    pub(crate) fn init<B: Backend>(
         &self,
         device: &B::Device,
     ) -> Result<MultiScaleDeformableAttention<B>, TransformerError> {

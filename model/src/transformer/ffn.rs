@@ -6,7 +6,7 @@ use burn::tensor::activation::relu;
 
 /// Configuration of a [`FeedForward`] sub-layer.
 #[derive(Config, Debug)]
-pub struct FeedForwardConfig {
+pub(crate) struct FeedForwardConfig {
     /// Embedding width d.
     pub d_model: usize,
     /// Hidden width of the two-layer ReLU network.
@@ -15,7 +15,7 @@ pub struct FeedForwardConfig {
 
 impl FeedForwardConfig {
     /// Builds the sub-layer with PyTorch-style default Linear initialisation.
-    pub fn init<B: Backend>(&self, device: &B::Device) -> FeedForward<B> {
+    pub(crate) fn init<B: Backend>(&self, device: &B::Device) -> FeedForward<B> {
         FeedForward {
             expand: LinearConfig::new(self.d_model, self.ffn_dim).init(device),
             contract: LinearConfig::new(self.ffn_dim, self.d_model).init(device),

@@ -13,17 +13,17 @@
 //!   [`decoder::DecoderLayer::forward`] with the feed-forward sub-layer [`ffn::FeedForward`],
 //!   and after each layer the prediction heads of [`heads`].
 
-pub mod decoder;
-pub mod deformable_attention;
-pub mod encoder;
-pub mod ffn;
-pub mod heads;
-pub mod position;
-pub mod sampling;
+pub(crate) mod decoder;
+pub(crate) mod deformable_attention;
+pub(crate) mod encoder;
+pub(crate) mod ffn;
+pub(crate) mod heads;
+pub(crate) mod position;
+pub(crate) mod sampling;
 
-pub use decoder::{DeformableDecoder, DeformableDecoderConfig};
-pub use encoder::{DeformableEncoder, DeformableEncoderConfig, EncoderMemory};
-pub use heads::LayerPrediction;
+pub(crate) use decoder::{DeformableDecoder, DeformableDecoderConfig};
+pub(crate) use encoder::{DeformableEncoder, DeformableEncoderConfig, EncoderMemory};
+pub(crate) use heads::LayerPrediction;
 
 /// Errors of the transformer modules: invalid configurations and inputs whose shapes do not
 /// match the configuration or each other.

@@ -41,7 +41,9 @@ fn sine_embed<B: Backend>(coords: Tensor<B, 3>, features: usize) -> Tensor<B, 3>
 /// # Shapes
 /// - `map`: `[B, d, H, W]` (only its shape and device are used), d even
 /// - returns `[B, d, H, W]`
-pub fn sine_position_map<B: Backend>(map: &Tensor<B, 4>) -> Result<Tensor<B, 4>, TransformerError> {
+pub(crate) fn sine_position_map<B: Backend>(
+    map: &Tensor<B, 4>,
+) -> Result<Tensor<B, 4>, TransformerError> {
     let [b, d, h, w] = map.dims();
     if d == 0 || !d.is_multiple_of(2) {
         return Err(TransformerError::InvalidConfig(format!(
@@ -82,7 +84,7 @@ pub(crate) fn pixel_centres<B: Backend>(h: usize, w: usize, device: &B::Device) 
 /// # Shapes
 /// - `boxes`: `[B, Q, 4]`
 /// - returns `[B, Q, 2·d_model]`, coordinate-major in the order cx, cy, w, h
-pub fn sine_box_embedding<B: Backend>(
+pub(crate) fn sine_box_embedding<B: Backend>(
     boxes: Tensor<B, 3>,
     d_model: usize,
 ) -> Result<Tensor<B, 3>, TransformerError> {

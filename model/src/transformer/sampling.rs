@@ -71,7 +71,7 @@ impl LevelShapes {
 /// - `loc`: `[N, M, L, 2]` with L = `shapes.len()`, `(x, y)` in the unit square (any value is
 ///   accepted; outside the map reads zeros)
 /// - returns `[N, M, L, C]`
-pub fn sample_levels<B: BilinearSamplingBackend>(
+pub(crate) fn sample_levels<B: BilinearSamplingBackend>(
     value: Tensor<B, 3>,
     shapes: &LevelShapes,
     loc: Tensor<B, 4>,

@@ -128,8 +128,7 @@ pub fn targets() -> Vec<Target> {
             seeds: || vec![record_bytes(2), record_bytes(3)],
             parse: |p| {
                 let bytes = std::fs::read(p).map_err(|e| e.to_string())?;
-                omnitrack_model::record_layout::check_record_fits(&tiny(2), &bytes)
-                    .map_err(|e| e.to_string())
+                omnitrack_model::check_record_fits(&tiny(2), &bytes).map_err(|e| e.to_string())
             },
         },
     ]

@@ -10,7 +10,7 @@
 //! validation with the highest HOTA so far, for inference (it has no optimizer state).
 //!
 //! `state.json` ([`state`]) also records a content hash of each record file beside it
-//! (`hashes`, see [`omnitrack_model::record_hash`]); loading refuses a file that differs from its
+//! (`hashes`, see [`omnitrack_model::RecordHashes`]); loading refuses a file that differs from its
 //! hash, naming it. Checkpoints written before the hashes were recorded load unchecked.
 
 mod state;
@@ -23,8 +23,8 @@ use burn::optim::Optimizer;
 use burn::record::{FullPrecisionSettings, NamedMpkBytesRecorder, Record, Recorder};
 use burn::tensor::backend::AutodiffBackend;
 use omnitrack_data::durable::{sync_dir, write_synced};
-use omnitrack_model::record_hash::{RecordHashes, read_record_file};
-use omnitrack_model::record_layout::{decode_fitting_record, load_error_message, on_record_stack};
+use omnitrack_model::{RecordHashes, read_record_file};
+use omnitrack_model::{decode_fitting_record, load_error_message, on_record_stack};
 use std::fs;
 use std::path::{Path, PathBuf};
 
@@ -218,8 +218,8 @@ mod tests {
     use burn::optim::adaptor::OptimizerAdaptor;
     use burn::optim::{AdamW, AdamWConfig, GradientsParams};
     use burn::tensor::Tensor;
-    use omnitrack_model::omnitrack::OmniTrackConfig;
-    use omnitrack_model::preset::Preset;
+    use omnitrack_model::OmniTrackConfig;
+    use omnitrack_model::Preset;
 
     type B = Autodiff<NdArray<f32>>;
     type Opt = OptimizerAdaptor<AdamW, Linear<B>, B>;

@@ -8,7 +8,7 @@
 
 use std::path::Path;
 
-use omnitrack_model::record_hash::RecordHashes;
+use omnitrack_model::RecordHashes;
 use serde::{Deserialize, Serialize};
 
 use crate::config::TrainConfig;

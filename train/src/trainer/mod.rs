@@ -10,8 +10,8 @@ use std::time::Instant;
 
 use burn::tensor::backend::AutodiffBackend;
 use omnitrack_data::clip::ClipLoader;
-use omnitrack_model::backbone::TorchvisionLoad;
-use omnitrack_model::omnitrack::OmniTrack;
+use omnitrack_model::OmniTrack;
+use omnitrack_model::TorchvisionLoad;
 
 use crate::checkpoint::{BestValidation, TrainState};
 use crate::config::TrainConfig;

@@ -9,8 +9,8 @@ use burn::module::Module;
 use burn::optim::Optimizer;
 use burn::tensor::backend::AutodiffBackend;
 use omnitrack_data::clip::ClipLoader;
-use omnitrack_model::backbone::TorchvisionLoad;
-use omnitrack_model::omnitrack::OmniTrack;
+use omnitrack_model::OmniTrack;
+use omnitrack_model::TorchvisionLoad;
 use omnitrack_model::ops::TrackerBackend;
 
 use super::Trainer;

@@ -4,8 +4,8 @@
 use burn::module::AutodiffModule;
 use burn::tensor::backend::AutodiffBackend;
 use omnitrack_infer::Mode;
-use omnitrack_model::backbone::precise_stats::recalibrate;
 use omnitrack_model::ops::TrackerBackend;
+use omnitrack_model::recalibrate;
 
 use super::{Progress, Trainer};
 use crate::Result;

@@ -84,15 +84,15 @@ pub(crate) fn level_starts(levels: &[(usize, usize)]) -> Vec<usize> {
 
 #[cfg(test)]
 pub(crate) mod tests_support {
-    pub use crate::ops::selective_scan::tests_support::{assert_close, tensor, uniform};
+    pub(crate) use crate::ops::selective_scan::tests_support::{assert_close, tensor, uniform};
     use burn::tensor::{Tensor, backend::Backend};
 
     /// Levels of the tests: several sizes, including a 1×1 level.
-    pub const LEVELS: [(usize, usize); 3] = [(3, 5), (2, 2), (1, 1)];
+    pub(crate) const LEVELS: [(usize, usize); 3] = [(3, 5), (2, 2), (1, 1)];
 
     /// Random values `[N, S, C]` and locations `[N, M, L, 2]`, some of them outside the unit
     /// square so the zero padding is exercised.
-    pub fn problem<B: Backend>(
+    pub(crate) fn problem<B: Backend>(
         n: usize,
         m: usize,
         c: usize,
@@ -106,7 +106,7 @@ pub(crate) mod tests_support {
     }
 
     /// Wraps a backend primitive.
-    pub fn wrap<B: Backend, const R: usize>(p: burn::tensor::ops::FloatTensor<B>) -> Tensor<B, R> {
+    pub(crate) fn wrap<B: Backend, const R: usize>(p: burn::tensor::ops::FloatTensor<B>) -> Tensor<B, R> {
         Tensor::from_primitive(burn::tensor::TensorPrimitive::Float(p))
     }
 }

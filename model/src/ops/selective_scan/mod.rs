@@ -238,7 +238,7 @@ pub struct SelectiveScanInput<B: Backend> {
 
 impl<B: Backend> SelectiveScanInput<B> {
     /// Wraps backend primitives of the natural ranks.
-    pub fn from_primitives(p: ScanInputs<FloatTensor<B>>) -> Self {
+    pub(crate) fn from_primitives(p: ScanInputs<FloatTensor<B>>) -> Self {
         fn wrap<B: Backend, const R: usize>(p: FloatTensor<B>) -> Tensor<B, R> {
             Tensor::from_primitive(TensorPrimitive::Float(p))
         }
@@ -393,7 +393,7 @@ pub(crate) mod tests_support {
     use burn::tensor::{Element, Tensor, TensorData, backend::Backend};
 
     /// The input with every tensor tracked for gradients.
-    pub fn tracked<B: AutodiffBackend>(i: SelectiveScanInput<B>) -> SelectiveScanInput<B> {
+    pub(crate) fn tracked<B: AutodiffBackend>(i: SelectiveScanInput<B>) -> SelectiveScanInput<B> {
         SelectiveScanInput {
             u: i.u.require_grad(),
             delta: i.delta.require_grad(),
@@ -406,7 +406,7 @@ pub(crate) mod tests_support {
     }
 
     /// The gradients of the seven inputs (in the order u, Δ, A_log, B, C, D, Δ bias), flattened.
-    pub fn input_grads<B: AutodiffBackend>(
+    pub(crate) fn input_grads<B: AutodiffBackend>(
         i: &SelectiveScanInput<B>,
         g: &B::Gradients,
     ) -> Vec<Tensor<B::InnerBackend, 1>> {
@@ -423,13 +423,13 @@ pub(crate) mod tests_support {
 
     /// Uniform values in `[lo, hi)` from the workspace's seeded generator
     /// ([`omnitrack_data::rng::Rng`]), identical on every backend.
-    pub fn uniform(seed: u64, count: usize, lo: f64, hi: f64) -> Vec<f64> {
+    pub(crate) fn uniform(seed: u64, count: usize, lo: f64, hi: f64) -> Vec<f64> {
         let mut rng = omnitrack_data::rng::Rng::new(seed);
         (0..count).map(|_| rng.uniform(lo, hi)).collect()
     }
 
     /// `(B, K, D, N, L)` covering L = 1, N = 1, D = 1, odd sizes, batches and a long sequence.
-    pub const SHAPES: [(usize, usize, usize, usize, usize); 6] = [
+    pub(crate) const SHAPES: [(usize, usize, usize, usize, usize); 6] = [
         (1, 4, 3, 16, 1),
         (2, 1, 5, 1, 7),
         (3, 2, 7, 5, 13),
@@ -439,7 +439,7 @@ pub(crate) mod tests_support {
     ];
 
     /// A [`ScanShape`] from a `(B, K, D, N, L)` tuple.
-    pub fn shape(t: (usize, usize, usize, usize, usize)) -> ScanShape {
+    pub(crate) fn shape(t: (usize, usize, usize, usize, usize)) -> ScanShape {
         ScanShape {
             batch: t.0,
             directions: t.1,
@@ -450,14 +450,14 @@ pub(crate) mod tests_support {
     }
 
     /// A tensor in the backend's own float type (Burn 0.21 would otherwise create f32).
-    pub fn tensor<B: Backend, const R: usize>(values: Vec<f64>, dims: [usize; R]) -> Tensor<B, R> {
+    pub(crate) fn tensor<B: Backend, const R: usize>(values: Vec<f64>, dims: [usize; R]) -> Tensor<B, R> {
         let dtype = <B::FloatElem as Element>::dtype();
         Tensor::from_data(TensorData::new(values, dims), (&Default::default(), dtype))
     }
 
     /// Inputs in the ranges a trained S6 layer sees: Δ before softplus in [−4, 1], A_log near
     /// ln(1..N), B, C, u in [−1, 1].
-    pub fn random_input<B: Backend>(s: ScanShape, seed: u64) -> SelectiveScanInput<B> {
+    pub(crate) fn random_input<B: Backend>(s: ScanShape, seed: u64) -> SelectiveScanInput<B> {
         let kd = s.total_channels();
         let seq = s.batch * kd * s.length;
         let mat = s.batch * s.directions * s.state * s.length;
@@ -485,7 +485,7 @@ pub(crate) mod tests_support {
 
     /// Asserts `|a − e| ≤ rtol · max(|e|, rms(e))` elementwise: relative, with the tensor's RMS as
     /// the floor near zero crossings.
-    pub fn assert_close<B: Backend, const R: usize>(
+    pub(crate) fn assert_close<B: Backend, const R: usize>(
         actual: Tensor<B, R>,
         expected: Tensor<B, R>,
         rtol: f64,
