@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 use omnitrack_data::BBox;
 use omnitrack_data::rng::Rng;
-use omnitrack_infer::association::wrap_iou;
+use omnitrack_infer::wrap_iou;
 use omnitrack_infer::{Detection, FrameOutputs, ManagerConfig, Mode, TrackletManager};
 
 const WIDTH: f64 = 3760.0;

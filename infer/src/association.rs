@@ -66,7 +66,7 @@ impl HybridWeights {
 
     /// The same weights without the motion term (ByteTrack's second stage uses overlap and
     /// score only, as HybridSORT's BYTE step does).
-    pub fn without_motion(self) -> Self {
+    pub(crate) fn without_motion(self) -> Self {
         Self {
             inertia: 0.0,
             ..self
@@ -76,7 +76,7 @@ impl HybridWeights {
 
 /// What the hybrid distance needs of a tracklet, computed once per frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TrackCue {
+pub(crate) struct TrackCue {
     /// Predicted box, wrapped into `[0, W)`.
     pub prior: BBox,
     /// Predicted score.
@@ -87,7 +87,7 @@ pub struct TrackCue {
 
 impl TrackCue {
     /// The cue of `t` on a panorama of width `width`.
-    pub fn of(t: &Tracklet, weights: &HybridWeights, width: f64) -> Self {
+    pub(crate) fn of(t: &Tracklet, weights: &HybridWeights, width: f64) -> Self {
         let last = t.last_observation().map(|o| o.bbox.center());
         let motion = last.zip(t.motion_direction(weights.delta_t));
         Self {
@@ -98,7 +98,7 @@ impl TrackCue {
     }
 
     /// The same cue with the prior and the last observation moved sideways by `dx` pixels.
-    pub fn shifted(self, dx: f64, width: f64) -> Self {
+    pub(crate) fn shifted(self, dx: f64, width: f64) -> Self {
         if dx == 0.0 {
             return self;
         }
@@ -111,7 +111,7 @@ impl TrackCue {
 }
 
 /// Overlap of the vertical extents over their union (HybridSORT's height modulation).
-pub fn height_iou(a: &BBox, b: &BBox) -> f64 {
+pub(crate) fn height_iou(a: &BBox, b: &BBox) -> f64 {
     let inter = (a.bottom().min(b.bottom()) - a.y.max(b.y)).max(0.0);
     let union = a.h + b.h - inter;
     if union > 0.0 { inter / union } else { 0.0 }
@@ -134,7 +134,7 @@ pub fn wrap_iou(a: &BBox, b: &BBox, width: f64) -> f64 {
 }
 
 /// Height-modulated, wrap-aware IoU.
-pub fn hm_wrap_iou(a: &BBox, b: &BBox, width: f64) -> f64 {
+pub(crate) fn hm_wrap_iou(a: &BBox, b: &BBox, width: f64) -> f64 {
     let hy = height_iou(a, b);
     if hy > 0.0 {
         hy * wrap_iou(a, b, width)
@@ -145,7 +145,7 @@ pub fn hm_wrap_iou(a: &BBox, b: &BBox, width: f64) -> f64 {
 
 /// Cosine similarity of two embeddings; `None` when either is empty, zero or they differ in
 /// length.
-pub fn cosine_similarity(a: &[f32], b: &[f32]) -> Option<f64> {
+pub(crate) fn cosine_similarity(a: &[f32], b: &[f32]) -> Option<f64> {
     if a.is_empty() || a.len() != b.len() {
         return None;
     }
@@ -162,7 +162,7 @@ pub fn cosine_similarity(a: &[f32], b: &[f32]) -> Option<f64> {
 
 /// The hybrid cost of pairing a tracklet (by its cue) with `det`, or `None` when the pair's
 /// HMIoU is below `gate`.
-pub fn hybrid_cost(
+pub(crate) fn hybrid_cost(
     cue: &TrackCue,
     det: &Detection,
     weights: &HybridWeights,
@@ -196,7 +196,8 @@ fn direction_consistency(from: (f64, f64), dir: (f64, f64), det: &BBox, width: f
 /// Optimal assignment of `rows` to `cols` minimising the total cost, where `cost(r, c)` is
 /// `None` for a pair that may not be matched. Returns the matched `(row, col)` pairs sorted
 /// by row.
-pub fn assign(
+#[cfg(test)]
+pub(crate) fn assign(
     rows: usize,
     cols: usize,
     mut cost: impl FnMut(usize, usize) -> Option<f64>,
@@ -213,7 +214,7 @@ pub fn assign(
 /// [`assign`] for boxes: `cost(r, c)` is only asked for pairs whose boxes overlap horizontally
 /// on the panorama (found through a column index), so it must be `None` for every other pair,
 /// as any overlap-gated cost is.
-pub fn assign_boxes(
+pub(crate) fn assign_boxes(
     rows: &[BBox],
     cols: &[BBox],
     width: f64,
@@ -354,7 +355,7 @@ impl DisjointSets {
 /// Greedy duplicate suppression: items are visited by decreasing priority (ties in input
 /// order); one is kept when its wrap-aware IoU with every box in `existing` and every kept item
 /// stays below `iou`. Returns the keep flags in input order.
-pub fn suppress_duplicates(
+pub(crate) fn suppress_duplicates(
     items: &[(BBox, f64)],
     existing: &[BBox],
     iou: f64,

@@ -83,7 +83,7 @@ impl FromStr for Mode {
 
 impl Mode {
     /// The branch a fixed mode always runs; `None` for `auto`.
-    pub fn fixed_branch(self) -> Option<Branch> {
+    pub(crate) fn fixed_branch(self) -> Option<Branch> {
         match self {
             Self::E2e => Some(Branch::E2e),
             Self::Tbd => Some(Branch::Tbd),
@@ -209,7 +209,7 @@ pub struct SceneState {
     /// Tracklets in the lost buffer.
     pub lost_tracklets: usize,
     /// Median stray, in box widths, of the confident FlexiTrack outputs from their priors once
-    /// the camera's turn is taken out ([`target_motion`]); `None` with too few of them.
+    /// the camera's turn is taken out (`ego_rotation::target_motion`); `None` with too few of them.
     pub target_motion: Option<f64>,
 }
 
@@ -250,14 +250,14 @@ impl BranchController {
     }
 
     /// Forgets the streak of stable frames and the motion measured: call between sequences.
-    pub fn reset(&mut self) {
+    pub(crate) fn reset(&mut self) {
         self.streak = 0;
         self.recent_motion.clear();
     }
 
     /// A frame in which nothing was observed: it ends the streak of stable frames (rule 4), and
     /// adds nothing to the motion window.
-    pub fn interrupt(&mut self) {
+    pub(crate) fn interrupt(&mut self) {
         self.streak = 0;
     }
 
@@ -330,7 +330,7 @@ impl BranchController {
 
     /// The branch the `auto` rule of this module picks for `scene`, the next frame of the
     /// sequence.
-    pub fn choose(&mut self, scene: &SceneState) -> Branch {
+    pub(crate) fn choose(&mut self, scene: &SceneState) -> Branch {
         let fast = self.fast_motion(scene.target_motion);
         let c = &self.config;
         let stable = scene.mean_track_confidence.is_some_and(|m| {

@@ -21,7 +21,7 @@ use crate::tracklet::{TrackState, Tracklet};
 /// The sideways shift, in pixels, of the objects since the priors were predicted: the median
 /// offset of the FlexiTrack outputs scoring above `min_score` from the priors of their
 /// tracked tracklets; 0 with fewer than `min_tracks` such outputs.
-pub fn estimate_rotation(
+pub(crate) fn estimate_rotation(
     tracklets: &[Tracklet],
     outputs: &FrameOutputs,
     min_score: f64,
@@ -35,7 +35,7 @@ pub fn estimate_rotation(
 /// The median distance, in box widths, between the confident FlexiTrack outputs (score above
 /// `min_score`) of the tracked tracklets and their priors moved by the camera's turn; `None`
 /// with fewer than `min_tracks` such outputs.
-pub fn target_motion(
+pub(crate) fn target_motion(
     tracklets: &[Tracklet],
     outputs: &FrameOutputs,
     min_score: f64,

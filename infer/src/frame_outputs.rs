@@ -107,7 +107,7 @@ impl FrameOutputs {
     }
 
     /// References to every output, D^F first.
-    pub fn refs(&self) -> impl Iterator<Item = OutputRef> + use<> {
+    pub(crate) fn refs(&self) -> impl Iterator<Item = OutputRef> + use<> {
         let tracks = (0..self.track_outputs.len()).map(OutputRef::track);
         tracks.chain((0..self.candidates.len()).map(OutputRef::candidate))
     }

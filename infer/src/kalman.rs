@@ -118,7 +118,7 @@ impl KalmanBox {
     }
 
     /// Advances the state by one frame.
-    pub fn predict(&mut self, config: &KalmanConfig) {
+    pub(crate) fn predict(&mut self, config: &KalmanConfig) {
         let s = self.scales();
         for (axis, s) in self.axes.iter_mut().zip(s) {
             let (sp, sv) = (config.std_position * s, config.std_velocity * s);
@@ -139,7 +139,7 @@ impl KalmanBox {
     }
 
     /// The estimated box with its centre in unwrapped x.
-    pub fn unwrapped_box(&self) -> BBox {
+    pub(crate) fn unwrapped_box(&self) -> BBox {
         let [cx, cy, w, h] = self.axes.map(|a| a.pos);
         let (w, h) = (w.max(MIN_SIZE), h.max(MIN_SIZE));
         BBox::centred(cx, cy, w, h)
@@ -151,7 +151,7 @@ impl KalmanBox {
     }
 
     /// Estimated centre x, unwrapped.
-    pub fn center_x(&self) -> f64 {
+    pub(crate) fn center_x(&self) -> f64 {
         self.axes[0].pos
     }
 
@@ -171,7 +171,7 @@ fn scales(w: f64, h: f64) -> [f64; 4] {
 }
 
 /// `x` moved by the multiple of `width` that brings it closest to `reference`.
-pub fn unwrap_near(x: f64, reference: f64, width: f64) -> f64 {
+pub(crate) fn unwrap_near(x: f64, reference: f64, width: f64) -> f64 {
     x + width * ((reference - x) / width).round()
 }
 

@@ -3,38 +3,41 @@
 //! Driven by the decoder's outputs for each frame — `D^F`, one FlexiTrack output per live
 //! tracklet in tracklet order, and `D^L`, new-object candidates, each with a box, a score and an
 //! embedding ([`FrameOutputs`]) — the [`TrackletManager`] runs the end-to-end branch
-//! ([`e2e`]), the tracking-by-detection branch ([`tbd`]) or both fused (the ensemble), as the
-//! mode and, in `auto` mode, the [`BranchController`] decide; it keeps every tracklet's
-//! explicit, bounded lifecycle ([`tracklet`]) with a Kalman filter in unwrapped panoramic x
-//! ([`kalman`]), outputs tracks with boxes wrapped into `[0, W)`, and hands back the live
-//! tracklets that seed the next frame's FlexiTrack instances.
+//! ([`E2eConfig`]), the tracking-by-detection branch ([`TbdConfig`]) or both fused (the
+//! ensemble, [`EnsembleConfig`]), as the mode and, in `auto` mode, the [`BranchController`]
+//! decide; it keeps every tracklet's explicit, bounded lifecycle ([`Tracklet`]) with a Kalman
+//! filter in unwrapped panoramic x ([`KalmanBox`]), outputs tracks with boxes wrapped into
+//! `[0, W)`, and hands back the live tracklets that seed the next frame's FlexiTrack instances.
 //!
-//! The [`pipeline`] drives it with a [`FrameModel`] (the network through [`network`], or a
+//! [`track_dataset`] drives it with a [`FrameModel`] (the network through [`network`], or a
 //! scripted stand-in in tests) over whole data sets, [`writer`] writes MOTChallenge or JRDB
 //! result files, [`visualize`] draws the tracks, and [`run_dir`] finds the checkpoint; the
 //! `infer` binary ties them together.
 
-pub mod association;
-pub mod branch_controller;
+#![warn(unreachable_pub)]
+
+mod association;
+mod branch_controller;
 mod decision;
-pub mod e2e;
-pub mod ego_rotation;
-pub mod ensemble;
-pub mod error;
-pub mod frame_outputs;
-pub mod kalman;
+mod e2e;
+mod ego_rotation;
+mod ensemble;
+mod error;
+mod frame_outputs;
+mod kalman;
 pub mod network;
-pub mod pipeline;
+mod pipeline;
 pub mod run_dir;
 mod spatial;
-pub mod tbd;
+mod tbd;
 #[cfg(test)]
 mod test_support;
-pub mod tracklet;
-pub mod tracklet_manager;
+mod tracklet;
+mod tracklet_manager;
 pub mod visualize;
 pub mod writer;
 
+pub use association::wrap_iou;
 pub use branch_controller::{Branch, BranchController, ControllerConfig, Mode, SceneState};
 pub use e2e::E2eConfig;
 pub use ensemble::{EnsembleConfig, Preference};

@@ -16,11 +16,11 @@ use indicatif::{ProgressBar, ProgressStyle};
 use omnitrack_data::dataset::{self, Format, ReadOptions};
 use omnitrack_data::sequence::Sequence;
 use omnitrack_data::synth::{self, SynthConfig, SynthSequence, SynthSplit};
-use omnitrack_infer::pipeline::{FrameEvent, TrackOptions};
 use omnitrack_infer::run_dir::{self, RUNS_DIR};
 use omnitrack_infer::{
     Branch, FrameModel, InferError, ManagerConfig, Mode, network, track_dataset, visualize, writer,
 };
+use omnitrack_infer::{FrameEvent, TrackOptions};
 
 use crate::cli::Cli;
 

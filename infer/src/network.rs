@@ -40,17 +40,17 @@ pub const GPU_BACKEND: Option<&str> = backend::GPU;
 
 mod backend {
     #[cfg(not(any(feature = "wgpu", feature = "cuda")))]
-    pub type Selected = burn::backend::Flex;
+    pub(super) type Selected = burn::backend::Flex;
     #[cfg(not(any(feature = "wgpu", feature = "cuda")))]
-    pub const GPU: Option<&str> = None;
+    pub(super) const GPU: Option<&str> = None;
     #[cfg(all(feature = "wgpu", not(feature = "cuda")))]
-    pub type Selected = burn::backend::Wgpu;
+    pub(super) type Selected = burn::backend::Wgpu;
     #[cfg(all(feature = "wgpu", not(feature = "cuda")))]
-    pub const GPU: Option<&str> = Some("wgpu");
+    pub(super) const GPU: Option<&str> = Some("wgpu");
     #[cfg(feature = "cuda")]
-    pub type Selected = burn::backend::Cuda;
+    pub(super) type Selected = burn::backend::Cuda;
     #[cfg(feature = "cuda")]
-    pub const GPU: Option<&str> = Some("cuda");
+    pub(super) const GPU: Option<&str> = Some("cuda");
 }
 
 /// The part of a run's configuration inference needs (written by `train` in `state.json`).

@@ -15,11 +15,11 @@ use crate::error::{InferError, Result};
 /// Where training runs are written, relative to the working folder.
 pub const RUNS_DIR: &str = "runs";
 /// The checkpoint shipped with the repository, relative to the repository root.
-pub const SHIPPED_CHECKPOINT: &str = "checkpoints/small-synth";
+pub(crate) const SHIPPED_CHECKPOINT: &str = "checkpoints/small-synth";
 /// The shipped checkpoint's `state.json`, built in.
-pub const SHIPPED_STATE: &str = include_str!("../../checkpoints/small-synth/state.json");
+pub(crate) const SHIPPED_STATE: &str = include_str!("../../checkpoints/small-synth/state.json");
 /// The shipped checkpoint's `model.mpk`, built in (about 5 MB).
-pub static SHIPPED_MODEL: &[u8] = include_bytes!("../../checkpoints/small-synth/model.mpk");
+pub(crate) static SHIPPED_MODEL: &[u8] = include_bytes!("../../checkpoints/small-synth/model.mpk");
 /// The file that marks a checkpoint folder.
 pub const STATE_FILE: &str = "state.json";
 /// The latest checkpoint folder inside a run folder.
@@ -55,7 +55,8 @@ pub enum ResolvedCheckpoint {
     Given(PathBuf),
     /// The checkpoint folder of the newest run under the runs folder.
     LatestRun(PathBuf),
-    /// The checkpoint shipped with the repository ([`SHIPPED_STATE`], [`SHIPPED_MODEL`]).
+    /// The checkpoint shipped with the repository (`checkpoints/small-synth`), built into the
+    /// binary.
     Shipped,
 }
 
@@ -69,7 +70,7 @@ impl ResolvedCheckpoint {
     }
 
     /// How it was found.
-    pub fn origin(&self) -> CheckpointOrigin {
+    pub(crate) fn origin(&self) -> CheckpointOrigin {
         match self {
             Self::Given(_) => CheckpointOrigin::Given,
             Self::LatestRun(_) => CheckpointOrigin::LatestRun,
@@ -98,7 +99,7 @@ pub fn resolve_checkpoint(given: Option<&Path>, runs: &Path) -> Result<ResolvedC
 
 /// The checkpoint folder of `dir`: `dir/best`, else `dir/checkpoint` for a run folder, `dir`
 /// itself for a checkpoint folder.
-pub fn checkpoint_in(dir: &Path) -> Option<PathBuf> {
+pub(crate) fn checkpoint_in(dir: &Path) -> Option<PathBuf> {
     [
         dir.join(BEST_DIR),
         dir.join(CHECKPOINT_DIR),

@@ -47,8 +47,8 @@ pub struct TbdConfig {
     pub unconfirmed_iou_gate: f64,
     /// Weights of the hybrid distance.
     pub weights: HybridWeights,
-    /// Move every prior by the camera's turn, as [`estimate_rotation`] reads it off the
-    /// FlexiTrack outputs scoring above `high_thresh`, before associating.
+    /// Move every prior by the camera's turn, as `ego_rotation::estimate_rotation` reads it off
+    /// the FlexiTrack outputs scoring above `high_thresh`, before associating.
     pub compensate_rotation: bool,
     /// Least number of such outputs for a turn to be read (at least 1).
     pub rotation_min_tracks: usize,

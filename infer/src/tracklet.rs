@@ -214,7 +214,7 @@ impl Tracklet {
 
     /// The Kalman estimate wrapped into `[0, width)`: after a frame has been processed, the
     /// prediction for the next frame (the FlexiTrack anchor and the association prior).
-    pub fn prior_box(&self, width: f64) -> BBox {
+    pub(crate) fn prior_box(&self, width: f64) -> BBox {
         self.kf.bbox(width)
     }
 
@@ -229,7 +229,7 @@ impl Tracklet {
     }
 
     /// The latest observation.
-    pub fn last_observation(&self) -> Option<&Observation> {
+    pub(crate) fn last_observation(&self) -> Option<&Observation> {
         self.history.back()
     }
 
@@ -240,13 +240,13 @@ impl Tracklet {
 
     /// Score expected in the next frame: the last two scores extrapolated linearly (the simple
     /// score prediction of HybridSORT's tracklet confidence modelling), clamped to `[0, 1]`.
-    pub fn predicted_score(&self) -> f64 {
+    pub(crate) fn predicted_score(&self) -> f64 {
         (2.0 * self.score - self.prev_score).clamp(0.0, 1.0)
     }
 
     /// Unit direction of motion from the observation up to `delta_t` observations back to the
     /// latest one (OC-SORT's observation-centric momentum); `None` without motion.
-    pub fn motion_direction(&self, delta_t: usize) -> Option<(f64, f64)> {
+    pub(crate) fn motion_direction(&self, delta_t: usize) -> Option<(f64, f64)> {
         let last = self.history.back()?;
         let back = self.history.len().saturating_sub(1 + delta_t.max(1));
         let old = self.history.get(back)?;

@@ -33,7 +33,7 @@ pub struct Style {
 
 impl Style {
     /// The style for images `height` pixels high: larger labels and lines on large frames.
-    pub fn for_height(height: u32) -> Self {
+    pub(crate) fn for_height(height: u32) -> Self {
         let large = height >= LARGE_HEIGHT;
         Self {
             scale: if large { 2 } else { 1 },
@@ -46,7 +46,7 @@ impl Style {
 
 /// A copy of `image` with every track drawn; trajectories come from the tracklet with the
 /// track's identity.
-pub fn render_frame(
+pub(crate) fn render_frame(
     image: &RgbImage,
     tracks: &[OutputTrack],
     tracklets: &[Tracklet],
@@ -67,7 +67,7 @@ pub fn render_frame(
 }
 
 /// Draws one track: trajectory dots first, then the box, then the label on top.
-pub fn draw_track(image: &mut RgbImage, track: &OutputTrack, trail: &[BBox], style: &Style) {
+pub(crate) fn draw_track(image: &mut RgbImage, track: &OutputTrack, trail: &[BBox], style: &Style) {
     let colour = id_colour(track.id);
     for b in trail {
         let (cx, _) = b.center();

@@ -14,7 +14,7 @@ use crate::error::Result;
 /// The result rows as the text of a `<seq>.txt` file in `format`. JRDB rows are pedestrians
 /// (the class JRDB evaluates) with the frame numbers as given, which the JRDB reader keeps
 /// 0-based.
-pub fn format_rows(rows: &[ResultRow], format: Format) -> String {
+pub(crate) fn format_rows(rows: &[ResultRow], format: Format) -> String {
     match format {
         Format::Mot => mot::format_results(rows),
         Format::Jrdb => {
@@ -28,7 +28,7 @@ pub fn format_rows(rows: &[ResultRow], format: Format) -> String {
 }
 
 /// The result file of sequence `name` under `out_dir`.
-pub fn result_path(out_dir: &Path, name: &str) -> PathBuf {
+pub(crate) fn result_path(out_dir: &Path, name: &str) -> PathBuf {
     out_dir.join(format!("{name}.txt"))
 }
 

@@ -6,7 +6,7 @@ use std::path::Path;
 use omnitrack_eval::{Options, Summary, evaluate_dirs};
 use omnitrack_infer::Mode;
 use omnitrack_infer::network::NetworkTracker;
-use omnitrack_infer::pipeline::{TrackOptions, track_dataset};
+use omnitrack_infer::{TrackOptions, track_dataset};
 use omnitrack_model::OmniTrack;
 use omnitrack_model::ops::TrackerBackend;
 
