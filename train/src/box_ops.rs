@@ -5,11 +5,11 @@ use burn::tensor::{Tensor, backend::Backend};
 
 /// Added to the union and to the enclosing area so that degenerate boxes give finite values
 /// (the value the reference implementation uses).
-pub const EPS: f64 = 1e-7;
+pub(crate) const EPS: f64 = 1e-7;
 
 /// A dense row-major matrix of pairwise values between two box sets.
 #[derive(Debug, Clone, PartialEq)]
-pub struct PairMatrix {
+pub(crate) struct PairMatrix {
     /// Number of rows (first box set).
     pub rows: usize,
     /// Number of columns (second box set).
@@ -20,7 +20,7 @@ pub struct PairMatrix {
 
 impl PairMatrix {
     /// The value at row `i`, column `j`; panics when out of range, like slice indexing.
-    pub fn get(&self, i: usize, j: usize) -> f64 {
+    pub(crate) fn get(&self, i: usize, j: usize) -> f64 {
         self.values[i * self.cols + j]
     }
 
@@ -34,13 +34,14 @@ impl PairMatrix {
 }
 
 /// `(cx, cy, w, h)` → `(x1, y1, x2, y2)`.
-pub fn cxcywh_to_xyxy(b: [f64; 4]) -> [f64; 4] {
+pub(crate) fn cxcywh_to_xyxy(b: [f64; 4]) -> [f64; 4] {
     let [cx, cy, w, h] = b;
     [cx - 0.5 * w, cy - 0.5 * h, cx + 0.5 * w, cy + 0.5 * h]
 }
 
 /// `(x1, y1, x2, y2)` → `(cx, cy, w, h)`.
-pub fn xyxy_to_cxcywh(b: [f64; 4]) -> [f64; 4] {
+#[cfg(test)]
+pub(crate) fn xyxy_to_cxcywh(b: [f64; 4]) -> [f64; 4] {
     let [x1, y1, x2, y2] = b;
     [0.5 * (x1 + x2), 0.5 * (y1 + y2), x2 - x1, y2 - y1]
 }
@@ -63,21 +64,22 @@ fn iou_giou(a: [f64; 4], b: [f64; 4]) -> (f64, f64) {
 }
 
 /// Pairwise IoU between every box of `a` (rows) and every box of `b` (columns).
-pub fn pairwise_iou(a: &[[f32; 4]], b: &[[f32; 4]]) -> PairMatrix {
+#[cfg(test)]
+pub(crate) fn pairwise_iou(a: &[[f32; 4]], b: &[[f32; 4]]) -> PairMatrix {
     PairMatrix::from_fn(a.len(), b.len(), |i, j| {
         iou_giou(widen(a[i]), widen(b[j])).0
     })
 }
 
 /// Pairwise generalised IoU (Rezatofighi et al., CVPR 2019), in `[-1, 1]`.
-pub fn pairwise_giou(a: &[[f32; 4]], b: &[[f32; 4]]) -> PairMatrix {
+pub(crate) fn pairwise_giou(a: &[[f32; 4]], b: &[[f32; 4]]) -> PairMatrix {
     PairMatrix::from_fn(a.len(), b.len(), |i, j| {
         iou_giou(widen(a[i]), widen(b[j])).1
     })
 }
 
 /// Element-wise GIoU of two `[N, 4]` tensors of `(cx, cy, w, h)` boxes → `[N]`; differentiable.
-pub fn giou_tensor<B: Backend>(a: Tensor<B, 2>, b: Tensor<B, 2>) -> Tensor<B, 1> {
+pub(crate) fn giou_tensor<B: Backend>(a: Tensor<B, 2>, b: Tensor<B, 2>) -> Tensor<B, 1> {
     let [ax1, ay1, ax2, ay2] = corners(a);
     let [bx1, by1, bx2, by2] = corners(b);
     let iw = (ax2.clone().min_pair(bx2.clone()) - ax1.clone().max_pair(bx1.clone())).clamp_min(0.0);

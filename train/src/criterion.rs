@@ -43,7 +43,7 @@ impl Default for CriterionConfig {
 
 /// What a tracked object carries to the next frame: the query that represents it now.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Carried {
+pub(crate) struct Carried {
     /// The object's identity.
     pub key: TrackKey,
     /// Query index in the frame's output (a FlexiTrack instance if the object was tracked,
@@ -53,7 +53,7 @@ pub struct Carried {
 
 /// One frame's loss and the assignment the feedback loop continues from.
 #[derive(Debug, Clone)]
-pub struct FrameLoss<B: Backend> {
+pub(crate) struct FrameLoss<B: Backend> {
     /// The weighted total, `[1]`.
     pub total: Tensor<B, 1>,
     /// Unweighted terms of the learnable + FlexiTrack instances, summed over layers.
@@ -76,7 +76,7 @@ struct Parts<B: Backend> {
 impl CriterionConfig {
     /// The loss of `output` against `targets`; `tracks[i]` is the identity FlexiTrack instance
     /// `i` follows.
-    pub fn frame_loss<B: Backend>(
+    pub(crate) fn frame_loss<B: Backend>(
         &self,
         output: &FrameOutput<B>,
         targets: &FrameTargets,
@@ -298,7 +298,7 @@ fn values<B: Backend>(terms: &Option<LossTerms<B>>) -> LossValues {
 }
 
 /// Scores of the last layer, `[Q]` (sigmoid of the best class).
-pub fn last_scores<B: Backend>(output: &FrameOutput<B>) -> Tensor<B, 1> {
+pub(crate) fn last_scores<B: Backend>(output: &FrameOutput<B>) -> Tensor<B, 1> {
     let [_, q, _] = output.last().logits.dims();
     sigmoid(output.last().logits.clone().max_dim(2)).reshape([q])
 }

@@ -2,24 +2,31 @@
 //! FlexiTrack feedback, checkpoints, logs and plots.
 //!
 //! The building blocks (matcher, losses, schedule, checkpoints, logs, plots) are generic over
-//! the Burn backend; [`criterion`] and [`step`] apply them to the network, and [`trainer`] is the
-//! loop the `train` binary runs.
+//! the Burn backend; [`step`] applies them to the network, and [`trainer`] is the loop the
+//! `train` binary runs.
 
-pub mod box_ops;
+#![warn(unreachable_pub)]
+
+mod box_ops;
 pub mod checkpoint;
 pub mod config;
-pub mod criterion;
-pub mod data;
-pub mod log;
-pub mod loss;
-pub mod matcher;
+mod criterion;
+mod data;
+mod log;
+mod loss;
+mod matcher;
 pub mod optim;
 mod plot;
-pub mod schedule;
+mod schedule;
 pub mod step;
-pub mod targets;
+mod targets;
 pub mod trainer;
 mod validation;
+
+// What a run reads back: its data, its logs, its learning-rate schedule.
+pub use data::RunData;
+pub use log::{LogTable, ValidationMetrics};
+pub use schedule::Schedule;
 
 use std::path::PathBuf;
 

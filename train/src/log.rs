@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use omnitrack_data::durable::write_atomic;
 
 /// Columns of the validation log, after `step`.
-pub const VALIDATION_COLUMNS: [&str; 5] = ["HOTA", "DetA", "AssA", "IDF1", "MOTA"];
+pub(crate) const VALIDATION_COLUMNS: [&str; 5] = ["HOTA", "DetA", "AssA", "IDF1", "MOTA"];
 
 /// Validation metrics of one evaluation, as fractions.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -27,7 +27,7 @@ pub struct ValidationMetrics {
 }
 
 impl ValidationMetrics {
-    /// The values in the order of [`VALIDATION_COLUMNS`].
+    /// The values in the order of the validation log's columns: HOTA, DetA, AssA, IDF1, MOTA.
     pub fn values(&self) -> [f64; 5] {
         [self.hota, self.deta, self.assa, self.idf1, self.mota]
     }
@@ -52,7 +52,8 @@ pub struct LogTable {
 }
 
 impl LogTable {
-    /// Reads a log written by [`CsvLog`]; malformed lines are errors naming file and line.
+    /// Reads a log written by `CsvLog` (`train.csv`, `val.csv`); malformed lines are errors
+    /// naming file and line.
     pub fn read(path: &Path) -> Result<Self> {
         let text = omnitrack_data::read_text(path)?;
         let mut reader = csv::ReaderBuilder::new()
@@ -111,7 +112,7 @@ pub(crate) struct CsvLog {
 
 impl CsvLog {
     /// Starts a new log at `path` (replacing any file there) with header `step,<columns>`.
-    pub fn create(path: &Path, columns: &[&str]) -> Result<Self> {
+    pub(crate) fn create(path: &Path, columns: &[&str]) -> Result<Self> {
         let table = LogTable {
             columns: columns.iter().map(|c| c.to_string()).collect(),
             rows: Vec::new(),
@@ -122,7 +123,7 @@ impl CsvLog {
 
     /// Continues the log of a run resumed at `step`: rows after `step` are dropped (the file is
     /// rewritten atomically). The header must match `columns`; a missing file starts a new log.
-    pub fn resume(path: &Path, columns: &[&str], step: u64) -> Result<Self> {
+    pub(crate) fn resume(path: &Path, columns: &[&str], step: u64) -> Result<Self> {
         if !path.exists() {
             return Self::create(path, columns);
         }
@@ -152,7 +153,7 @@ impl CsvLog {
     }
 
     /// Appends one row and flushes it.
-    pub fn append(&mut self, step: u64, values: &[f64]) -> Result<()> {
+    pub(crate) fn append(&mut self, step: u64, values: &[f64]) -> Result<()> {
         if values.len() != self.columns {
             return Err(TrainError::InvalidInput(format!(
                 "{}: row has {} values, the log has {} columns",
@@ -169,7 +170,7 @@ impl CsvLog {
     }
 
     /// The log's file.
-    pub fn path(&self) -> &Path {
+    pub(crate) fn path(&self) -> &Path {
         &self.path
     }
 }

@@ -10,7 +10,7 @@ use std::ops::Add;
 
 /// Sigmoid focal loss (Lin et al., ICCV 2017) summed over all elements.
 /// `logits` and `targets` are `[N, C]`; targets are in `[0, 1]`.
-pub fn sigmoid_focal_loss<B: Backend>(
+pub(crate) fn sigmoid_focal_loss<B: Backend>(
     logits: Tensor<B, 2>,
     targets: Tensor<B, 2>,
     alpha: f64,
@@ -29,12 +29,12 @@ pub fn sigmoid_focal_loss<B: Backend>(
 }
 
 /// Sum of absolute differences between `[M, 4]` predicted and target boxes.
-pub fn l1_loss<B: Backend>(pred: Tensor<B, 2>, target: Tensor<B, 2>) -> Tensor<B, 1> {
+pub(crate) fn l1_loss<B: Backend>(pred: Tensor<B, 2>, target: Tensor<B, 2>) -> Tensor<B, 1> {
     (pred - target).abs().sum()
 }
 
 /// Sum of `1 − GIoU` over `[M, 4]` `(cx, cy, w, h)` box pairs.
-pub fn giou_loss<B: Backend>(pred: Tensor<B, 2>, target: Tensor<B, 2>) -> Tensor<B, 1> {
+pub(crate) fn giou_loss<B: Backend>(pred: Tensor<B, 2>, target: Tensor<B, 2>) -> Tensor<B, 1> {
     let giou = giou_tensor(pred, target);
     (giou.ones_like() - giou).sum()
 }
@@ -69,7 +69,7 @@ impl Default for DetrLossConfig {
 
 /// Supervision of one layer's predictions.
 #[derive(Debug, Clone, Copy)]
-pub struct LayerTargets<'a> {
+pub(crate) struct LayerTargets<'a> {
     /// Ground-truth `(cx, cy, w, h)` boxes of the frame.
     pub boxes: &'a [[f32; 4]],
     /// Class of each ground-truth box.
@@ -83,7 +83,7 @@ pub struct LayerTargets<'a> {
 
 /// The three unweighted, normalised loss terms of one or more layers, each of shape `[1]`.
 #[derive(Debug, Clone)]
-pub struct LossTerms<B: Backend> {
+pub(crate) struct LossTerms<B: Backend> {
     /// Focal class loss (matched and background queries).
     pub class: Tensor<B, 1>,
     /// L1 box loss (matched queries only).
@@ -94,7 +94,7 @@ pub struct LossTerms<B: Backend> {
 
 /// The loss terms as plain numbers, for logs.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LossValues {
+pub(crate) struct LossValues {
     /// Focal class loss.
     pub class: f64,
     /// L1 box loss.
@@ -105,7 +105,7 @@ pub struct LossValues {
 
 impl<B: Backend> LossTerms<B> {
     /// The weighted sum `class_weight·class + bbox_weight·bbox + giou_weight·giou`.
-    pub fn total(&self, config: &DetrLossConfig) -> Tensor<B, 1> {
+    pub(crate) fn total(&self, config: &DetrLossConfig) -> Tensor<B, 1> {
         self.class.clone() * config.class_weight
             + self.bbox.clone() * config.bbox_weight
             + self.giou.clone() * config.giou_weight
@@ -113,12 +113,14 @@ impl<B: Backend> LossTerms<B> {
 
     /// Sums the terms of several layers (DETR's auxiliary losses are summed, not averaged);
     /// `None` when there are no layers.
-    pub fn sum_layers(layers: impl IntoIterator<Item = LossTerms<B>>) -> Option<LossTerms<B>> {
+    pub(crate) fn sum_layers(
+        layers: impl IntoIterator<Item = LossTerms<B>>,
+    ) -> Option<LossTerms<B>> {
         layers.into_iter().reduce(Add::add)
     }
 
     /// Reads the terms back to the host.
-    pub fn values(&self) -> LossValues {
+    pub(crate) fn values(&self) -> LossValues {
         let read = |t: &Tensor<B, 1>| t.clone().into_scalar().elem::<f64>();
         LossValues {
             class: read(&self.class),
@@ -141,7 +143,7 @@ impl<B: Backend> Add for LossTerms<B> {
 }
 
 /// One layer's loss terms from `logits` `[Q, C]` and `boxes` `[Q, 4]`.
-pub fn layer_loss<B: Backend>(
+pub(crate) fn layer_loss<B: Backend>(
     config: &DetrLossConfig,
     logits: Tensor<B, 2>,
     boxes: Tensor<B, 2>,

@@ -11,9 +11,9 @@ use omnitrack_infer::run_dir::{RUNS_DIR, given_checkpoint};
 use omnitrack_model::DssmLevels;
 use omnitrack_model::Preset;
 use omnitrack_model::check_input_size;
+use omnitrack_train::ValidationMetrics;
 use omnitrack_train::checkpoint::{BEST_DIR, CHECKPOINT_DIR, read_state};
 use omnitrack_train::config::{BackboneWeights, Budget, DataSource, NetworkChange, TrainConfig};
-use omnitrack_train::log::ValidationMetrics;
 use omnitrack_train::step::ClipStats;
 use omnitrack_train::trainer::{Progress, Trainer};
 

@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 
 /// Cost given to a pair whose cost is NaN or infinite, so the solver stays well defined and such
 /// pairs are chosen last.
-pub const NON_FINITE_COST: f64 = 1e6;
+pub(crate) const NON_FINITE_COST: f64 = 1e6;
 
 /// Weights and focal parameters of the matching cost.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -39,7 +39,7 @@ impl Default for HungarianMatcherConfig {
 
 /// One frame's predictions: `logits` is `Q × C` row-major, `boxes` has `Q` entries.
 #[derive(Debug, Clone, Copy)]
-pub struct Predictions<'a> {
+pub(crate) struct Predictions<'a> {
     /// Class logits, `Q × C` row-major.
     pub logits: &'a [f32],
     /// Predicted `(cx, cy, w, h)` boxes, one per query.
@@ -48,7 +48,7 @@ pub struct Predictions<'a> {
 
 /// One frame's ground truth: `boxes[i]` has class `labels[i]`.
 #[derive(Debug, Clone, Copy)]
-pub struct GroundTruth<'a> {
+pub(crate) struct GroundTruth<'a> {
     /// Ground-truth `(cx, cy, w, h)` boxes.
     pub boxes: &'a [[f32; 4]],
     /// Class index of each box.
@@ -58,7 +58,11 @@ pub struct GroundTruth<'a> {
 impl HungarianMatcherConfig {
     /// The `Q × G` matching cost: weighted focal class cost, L1 and `1 − GIoU`; non-finite
     /// entries become [`NON_FINITE_COST`].
-    pub fn cost_matrix(&self, pred: Predictions<'_>, gt: GroundTruth<'_>) -> Result<PairMatrix> {
+    pub(crate) fn cost_matrix(
+        &self,
+        pred: Predictions<'_>,
+        gt: GroundTruth<'_>,
+    ) -> Result<PairMatrix> {
         let classes = validate(pred, gt)?;
         let giou = pairwise_giou(pred.boxes, gt.boxes);
         let mut cost = giou.clone();
@@ -86,7 +90,8 @@ impl HungarianMatcherConfig {
 
     /// One-to-one matching: returns `(query, gt)` pairs sorted by query. Every ground truth is
     /// matched when `Q ≥ G`, every query when `Q < G`; no ground truth gives no pairs.
-    pub fn match_one_to_one(
+    #[cfg(test)]
+    pub(crate) fn match_one_to_one(
         &self,
         pred: Predictions<'_>,
         gt: GroundTruth<'_>,
@@ -97,7 +102,7 @@ impl HungarianMatcherConfig {
     /// One-to-many matching (H-DETR, Jia et al., CVPR 2023): each ground truth is repeated `k`
     /// times in the assignment, so it gets up to `k` distinct queries. Returns `(query, gt)` pairs
     /// sorted by query; a query is never matched twice.
-    pub fn match_one_to_many(
+    pub(crate) fn match_one_to_many(
         &self,
         pred: Predictions<'_>,
         gt: GroundTruth<'_>,

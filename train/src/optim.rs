@@ -68,7 +68,7 @@ impl<B: Backend> ModuleVisitor<B> for Ids {
 }
 
 /// Global L2 norm of all gradients of `model`.
-pub fn grad_norm<B: AutodiffBackend>(model: &OmniTrack<B>, grads: &GradientsParams) -> f64 {
+pub(crate) fn grad_norm<B: AutodiffBackend>(model: &OmniTrack<B>, grads: &GradientsParams) -> f64 {
     let mut visitor = SquaredNorm::<B> {
         grads,
         sum: 0.0,

@@ -8,11 +8,11 @@ use std::ops::Range;
 use std::path::Path;
 
 /// Weight of the previous smoothed value in the exponential moving average of the loss.
-pub const SMOOTHING: f64 = 0.9;
+pub(crate) const SMOOTHING: f64 = 0.9;
 
 /// What to draw: the training log and its loss column, and the validation log.
 #[derive(Debug, Clone, Copy)]
-pub struct Curves<'a> {
+pub(crate) struct Curves<'a> {
     /// The training log.
     pub train: &'a LogTable,
     /// Name of the loss column in the training log.
@@ -41,7 +41,7 @@ const PERCENT: f64 = 100.0;
 
 /// Draws `curves` into the SVG file `out`. Logs without rows give empty panels; a missing
 /// column is an error.
-pub fn plot_curves(out: &Path, curves: Curves<'_>) -> Result<()> {
+pub(crate) fn plot_curves(out: &Path, curves: Curves<'_>) -> Result<()> {
     let loss = finite_points(curves.train, curves.loss_column, out)?;
     let hota: Vec<(f64, f64)> = finite_points(curves.validation, "HOTA", out)?
         .into_iter()

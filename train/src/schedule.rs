@@ -23,7 +23,7 @@ use crate::{Result, TrainError};
 use serde::{Deserialize, Serialize};
 
 /// The longest warm-up as a fraction of the run.
-pub const MAX_WARMUP_FRACTION: f64 = 0.1;
+pub(crate) const MAX_WARMUP_FRACTION: f64 = 0.1;
 
 /// Shape of the schedule, independent of the run length.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -134,13 +134,13 @@ impl Schedule {
     }
 
     /// Learning rate of the backbone parameters at `step`.
-    pub fn backbone_lr_at(&self, step: u64) -> f64 {
+    pub(crate) fn backbone_lr_at(&self, step: u64) -> f64 {
         self.lr_at(step) * self.config.backbone_lr_multiplier
     }
 }
 
 /// Number of steps that fit in `minutes` of wall-clock time at `measured_step_seconds` per step.
-pub fn fit_to_budget(minutes: f64, measured_step_seconds: f64) -> Result<u64> {
+pub(crate) fn fit_to_budget(minutes: f64, measured_step_seconds: f64) -> Result<u64> {
     if !(minutes.is_finite() && minutes > 0.0) {
         return Err(TrainError::Schedule(format!(
             "budget must be positive minutes, got {minutes}"

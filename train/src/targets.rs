@@ -6,7 +6,7 @@ use omnitrack_data::clip::ClipFrame;
 /// Identity of a ground-truth object within a clip. A seam clone (the copy of an object in the
 /// 360° extension) is a separate identity: one FlexiTrack instance follows one image region.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub struct TrackKey {
+pub(crate) struct TrackKey {
     /// Track id from the annotations.
     pub id: u64,
     /// Whether this is the seam clone of the object.
@@ -15,7 +15,7 @@ pub struct TrackKey {
 
 /// The supervised objects of one frame.
 #[derive(Debug, Clone, Default, PartialEq)]
-pub struct FrameTargets {
+pub(crate) struct FrameTargets {
     /// Normalised `(cx, cy, w, h)` boxes in the network input.
     pub boxes: Vec<[f32; 4]>,
     /// Class of each box (0: person).
@@ -26,7 +26,7 @@ pub struct FrameTargets {
 
 impl FrameTargets {
     /// The targets of a prepared frame.
-    pub fn from_frame(frame: &ClipFrame) -> Self {
+    pub(crate) fn from_frame(frame: &ClipFrame) -> Self {
         let mut t = Self::default();
         for target in &frame.targets {
             t.boxes.push(target.cxcywh);
@@ -40,17 +40,17 @@ impl FrameTargets {
     }
 
     /// Number of objects.
-    pub fn len(&self) -> usize {
+    pub(crate) fn len(&self) -> usize {
         self.boxes.len()
     }
 
     /// Whether the frame has no object.
-    pub fn is_empty(&self) -> bool {
+    pub(crate) fn is_empty(&self) -> bool {
         self.boxes.is_empty()
     }
 
     /// Index of the object with this identity.
-    pub fn index_of(&self, key: TrackKey) -> Option<usize> {
+    pub(crate) fn index_of(&self, key: TrackKey) -> Option<usize> {
         self.keys.iter().position(|&k| k == key)
     }
 }

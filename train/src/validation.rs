@@ -14,7 +14,7 @@ use crate::Result;
 use crate::data::RunData;
 
 /// Tracks `data.val` with `model` in `mode`, writes the results to `out_dir` and scores them.
-pub fn validate<B: TrackerBackend>(
+pub(crate) fn validate<B: TrackerBackend>(
     model: OmniTrack<B>,
     extend_fraction: f64,
     device: &B::Device,

@@ -9,8 +9,8 @@ use common::{B, Notes, on_disk, synthetic_on_disk, tiny_config, trained};
 use omnitrack_model::OmniTrack;
 use omnitrack_model::ResNet;
 use omnitrack_model::recalibrate;
+use omnitrack_train::RunData;
 use omnitrack_train::config::TrainConfig;
-use omnitrack_train::data::RunData;
 use omnitrack_train::step::image_tensor;
 use omnitrack_train::trainer::Trainer;
 

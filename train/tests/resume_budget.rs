@@ -7,12 +7,12 @@ mod common;
 use std::path::Path;
 
 use common::{B, tiny_config};
+use omnitrack_train::Schedule;
 use omnitrack_train::checkpoint::{self, CHECKPOINT_DIR, STATE_FILE};
 use omnitrack_train::config::{Budget, TrainConfig};
-use omnitrack_train::log::{LogTable, ValidationMetrics};
-use omnitrack_train::schedule::Schedule;
 use omnitrack_train::step::ClipStats;
 use omnitrack_train::trainer::{Progress, RunSummary, Trainer};
+use omnitrack_train::{LogTable, ValidationMetrics};
 
 /// Keeps the `(step, total)` of every step.
 #[derive(Default)]
