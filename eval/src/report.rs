@@ -99,7 +99,7 @@ pub struct Evaluation {
 
 impl Evaluation {
     /// Combines the per-sequence results.
-    pub fn new(sequences: Vec<(String, SequenceResult)>) -> Self {
+    pub(crate) fn new(sequences: Vec<(String, SequenceResult)>) -> Self {
         let combined =
             SequenceResult::combine(&sequences.iter().map(|(_, r)| r).collect::<Vec<_>>());
         Self {
