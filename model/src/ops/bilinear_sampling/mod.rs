@@ -106,7 +106,9 @@ pub(crate) mod tests_support {
     }
 
     /// Wraps a backend primitive.
-    pub(crate) fn wrap<B: Backend, const R: usize>(p: burn::tensor::ops::FloatTensor<B>) -> Tensor<B, R> {
+    pub(crate) fn wrap<B: Backend, const R: usize>(
+        p: burn::tensor::ops::FloatTensor<B>,
+    ) -> Tensor<B, R> {
         Tensor::from_primitive(burn::tensor::TensorPrimitive::Float(p))
     }
 }

@@ -450,7 +450,10 @@ pub(crate) mod tests_support {
     }
 
     /// A tensor in the backend's own float type (Burn 0.21 would otherwise create f32).
-    pub(crate) fn tensor<B: Backend, const R: usize>(values: Vec<f64>, dims: [usize; R]) -> Tensor<B, R> {
+    pub(crate) fn tensor<B: Backend, const R: usize>(
+        values: Vec<f64>,
+        dims: [usize; R],
+    ) -> Tensor<B, R> {
         let dtype = <B::FloatElem as Element>::dtype();
         Tensor::from_data(TensorData::new(values, dims), (&Default::default(), dtype))
     }
