@@ -64,6 +64,13 @@ impl Rng {
         self.unit() < p
     }
 
+    /// Normal with mean `mean` and standard deviation `std` (Box–Muller; one draw per call).
+    pub fn normal(&mut self, mean: f64, std: f64) -> f64 {
+        // 1 − u lies in (0, 1], so the logarithm is finite.
+        let radius = (-2.0 * (1.0 - self.unit()).ln()).sqrt();
+        mean + std * radius * (std::f64::consts::TAU * self.unit()).cos()
+    }
+
     /// A random sign, ±1.
     pub fn sign(&mut self) -> f64 {
         if self.chance(0.5) { 1.0 } else { -1.0 }
@@ -98,6 +105,18 @@ mod tests {
             assert!(r.below(7) < 7);
         }
         assert_eq!(r.below(0), 0);
+    }
+
+    #[test]
+    fn normal_has_its_mean_and_spread() {
+        let mut r = Rng::new(5);
+        let n = 20_000;
+        let xs: Vec<f64> = (0..n).map(|_| r.normal(1.0, 2.0)).collect();
+        let mean = xs.iter().sum::<f64>() / n as f64;
+        let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n as f64;
+        assert!((mean - 1.0).abs() < 0.05, "mean {mean}");
+        assert!((var.sqrt() - 2.0).abs() < 0.05, "std {}", var.sqrt());
+        assert!(xs.iter().all(|x| x.is_finite()));
     }
 
     #[test]

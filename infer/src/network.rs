@@ -118,7 +118,7 @@ impl<B: TrackerBackend> NetworkTracker<B> {
     fn track_queries(&mut self, live: &[LiveTracklet<'_>]) -> Result<Option<TrackQueries<B>>> {
         let carried = self.carried(live);
         self.feedback
-            .track_queries(&self.model, carried, false)
+            .track_queries(&self.model, carried, None)
             .map_err(network_error)
     }
 

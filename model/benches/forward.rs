@@ -75,7 +75,7 @@ fn main() {
             Tensor::<Flex, 2>::random([a.tracks, 4], Distribution::Uniform(0.2, 0.4), &device);
         FrameInput {
             image: Tensor::random([1, 3, h, w], Distribution::Normal(0.0, 1.0), &device),
-            tracks: (a.tracks > 0).then(|| model.track_queries(content, anchors, false)),
+            tracks: (a.tracks > 0).then(|| model.track_queries(content, anchors, None)),
             denoising: None,
         }
     };

@@ -68,7 +68,7 @@ impl<B: Backend> FeedbackLoop<B> {
         &mut self,
         model: &OmniTrack<B>,
         carried: Option<Carried<B>>,
-        training: bool,
+        noise: Option<u64>,
     ) -> Result<Option<TrackQueries<B>>, ModelError> {
         let Some(carried) = carried.filter(|c| model.uses_flexitrack() && !c.entries.is_empty())
         else {
@@ -83,7 +83,7 @@ impl<B: Backend> FeedbackLoop<B> {
         Ok(Some(model.track_queries(
             content,
             carried.anchors.detach(),
-            training,
+            noise,
         )))
     }
 

@@ -308,7 +308,8 @@ impl<B: Backend> OmniTrack<B> {
         self.use_flexitrack
     }
 
-    /// FlexiTrack instances from tracklet contents and last boxes; noise only in training.
+    /// FlexiTrack instances from tracklet contents and last boxes; noise only in training,
+    /// fixed by the seed `noise` ([`FlexiTrackInstances::forward`]).
     ///
     /// # Shapes
     /// - `content`: `[N, d]`, `anchors`: `[N, 4]` normalised cxcywh
@@ -316,13 +317,13 @@ impl<B: Backend> OmniTrack<B> {
         &self,
         content: Tensor<B, 2>,
         anchors: Tensor<B, 2>,
-        training: bool,
+        noise: Option<u64>,
     ) -> TrackQueries<B> {
-        self.flexitrack.forward(content, anchors, training)
+        self.flexitrack.forward(content, anchors, noise)
     }
 
     /// Denoising instances from the frame's ground truth, when denoising is on and the frame has
-    /// objects.
+    /// objects; their noise is fixed by `seed` ([`DenoisingInstances::build`]).
     ///
     /// # Shapes
     /// - `boxes`: `[M, 4]` normalised cxcywh; `labels`: `M` class indices
@@ -330,8 +331,9 @@ impl<B: Backend> OmniTrack<B> {
         &self,
         boxes: Tensor<B, 2>,
         labels: &[usize],
+        seed: u64,
     ) -> Option<DenoisingQueries<B>> {
-        self.denoising.as_ref()?.build(boxes, labels)
+        self.denoising.as_ref()?.build(boxes, labels, seed)
     }
 }
 
@@ -464,9 +466,9 @@ mod tests {
         };
         FrameInput {
             image: Tensor::from_data(TensorData::new(x.image.clone(), [1, 3, h, w]), &device),
-            tracks: Some(model.track_queries(t2(&x.content, 3, d), t2(&x.anchors, 3, 4), false)),
+            tracks: Some(model.track_queries(t2(&x.content, 3, d), t2(&x.anchors, 3, 4), None)),
             denoising: denoising
-                .then(|| model.denoising_queries(t2(&x.gt, 2, 4), &[0, 0]))
+                .then(|| model.denoising_queries(t2(&x.gt, 2, 4), &[0, 0], 7))
                 .flatten(),
         }
     }
@@ -678,7 +680,7 @@ mod tests {
             .next_contents(model.memory.as_ref(), &entries, embeddings, 1)
             .unwrap();
         let anchors = Tensor::from_data(TensorData::new(x.anchors.clone(), [3, 4]), &device);
-        input.tracks = Some(model.track_queries(content, anchors, true));
+        input.tracks = Some(model.track_queries(content, anchors, Some(5)));
         let out = model.forward(input).unwrap();
         let weighted = |t: Tensor<TestAutodiff, 3>| {
             let w = Tensor::random(t.dims(), Distribution::Normal(0.0, 1.0), &device);

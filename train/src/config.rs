@@ -107,6 +107,19 @@ pub struct TrainConfig {
     /// backbone starts from `seed` (or from `init`).
     #[serde(default)]
     pub backbone_weights: Option<BackboneWeights>,
+    /// Clips each device trains per optimizer step, their gradients averaged (gradient
+    /// accumulation; `crate::parallel`).
+    #[serde(default = "one")]
+    pub grad_accum: usize,
+    /// Devices that train each step's clips in parallel, their gradients all-reduced
+    /// (data parallelism; `crate::parallel`). A step takes `devices × grad_accum` clips.
+    #[serde(default = "one")]
+    pub devices: usize,
+}
+
+/// Runs saved before gradient accumulation and several devices took one clip per step.
+fn one() -> usize {
+    1
 }
 
 /// A torchvision ResNet state dict the backbone started from, by name and content.
@@ -179,6 +192,8 @@ impl TrainConfig {
             skip_bad_frames: false,
             init: None,
             backbone_weights: None,
+            grad_accum: 1,
+            devices: 1,
         }
     }
 

@@ -10,10 +10,12 @@ pub mod checkpoint;
 pub mod config;
 pub mod criterion;
 pub mod data;
+pub mod devices;
 pub mod log;
 pub mod loss;
 pub mod matcher;
 pub mod optim;
+mod parallel;
 mod plot;
 pub mod schedule;
 pub mod step;
@@ -79,6 +81,9 @@ pub enum TrainError {
     /// Inputs to the matcher or the loss have inconsistent shapes or out-of-range indices.
     #[error("invalid input: {0}")]
     InvalidInput(String),
+    /// A training device, or the collective operations between several, failed.
+    #[error("training device: {0}")]
+    Device(String),
     /// A flag given to a resumed run would change the network it was trained with.
     #[error("{0} would change the network this run was trained with; resume without it")]
     ChangesNetwork(&'static str),

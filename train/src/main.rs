@@ -12,6 +12,7 @@ use omnitrack_model::dssm::DssmLevels;
 use omnitrack_model::omnitrack::check_input_size;
 use omnitrack_model::preset::Preset;
 use omnitrack_train::checkpoint::{BEST_DIR, CHECKPOINT_DIR, read_state};
+use omnitrack_train::devices::DeviceSpec;
 use omnitrack_train::config::{BackboneWeights, Budget, DataSource, NetworkChange, TrainConfig};
 use omnitrack_train::log::ValidationMetrics;
 use omnitrack_train::step::ClipStats;
@@ -56,7 +57,7 @@ struct Cli {
     #[arg(long, conflicts_with_all = ["max_steps", "minutes"],
           value_parser = clap::value_parser!(u64).range(1..))]
     epochs: Option<u64>,
-    /// Stop after N optimizer steps, one clip each (at least 1).
+    /// Stop after N optimizer steps (at least 1), of --devices × --grad-accum clips each.
     #[arg(long, conflicts_with = "minutes", value_parser = clap::value_parser!(u64).range(1..))]
     max_steps: Option<u64>,
     /// Wall-clock budget in minutes (default 30; a positive number): the schedule is fitted to
@@ -145,6 +146,16 @@ struct Cli {
     /// Ablation (Table 4): no denoising instances.
     #[arg(long)]
     no_denoising: bool,
+    /// Clips each device trains per optimizer step, their gradients averaged (gradient
+    /// accumulation, at least 1; default 1). With --resume it replaces the run's setting.
+    #[arg(long, value_name = "K", value_parser = at_least_one)]
+    grad_accum: Option<usize>,
+    /// Train data-parallel: N devices, or a comma-separated list of GPU device indices (e.g.
+    /// `0,1`). Each device trains its own clips; the gradients are averaged over all of them
+    /// and the optimizer steps once. On the CPU, N training threads (at most one per core).
+    /// Default: one device, or with --resume the run's number.
+    #[arg(long, value_name = "N|LIST")]
+    devices: Option<DeviceSpec>,
     /// No progress bar (one line per validation only).
     #[arg(long)]
     quiet: bool,
@@ -175,12 +186,17 @@ fn run(cli: Cli) -> Result<()> {
         println!("starting from the network in {}", found.display());
         config.init = Some(found);
     }
-    let device = Default::default();
-    if let Some(gpu) = omnitrack_infer::network::GPU_BACKEND {
-        omnitrack_model::device::probe::<Backend>(gpu, &device)?;
+    let gpu = omnitrack_infer::network::GPU_BACKEND;
+    let spec = cli.devices.clone().unwrap_or(DeviceSpec::Count(config.devices));
+    let devices = spec.devices::<Backend>(gpu)?;
+    if let Some(gpu) = gpu {
+        for device in &devices {
+            omnitrack_model::device::probe::<Backend>(gpu, device)?;
+        }
     }
+    config.devices = devices.len();
     let config_weights = config.backbone_weights.clone();
-    let trainer = Trainer::<Backend>::new(config, &run_dir, cli.resume, device);
+    let trainer = Trainer::<Backend>::on_devices(config, &run_dir, cli.resume, devices);
     // A resumed run reads the data set its state records, which the command line does not name.
     let trainer = if cli.resume {
         trainer.with_context(|| format!("cannot resume {}", run_dir.display()))?
@@ -342,7 +358,7 @@ fn parse_input_size(s: &str) -> Result<[usize; 2], String> {
 }
 
 /// The flags that apply to a new and a resumed run alike: the budget, the BatchNorm
-/// calibration and leaving out unreadable clips.
+/// calibration, leaving out unreadable clips and the clips per step.
 fn apply_run_flags(cli: &Cli, config: &mut TrainConfig) {
     config.skip_bad_frames |= cli.skip_bad_frames;
     if let Some(b) = budget(cli) {
@@ -350,6 +366,17 @@ fn apply_run_flags(cli: &Cli, config: &mut TrainConfig) {
     }
     if let Some(n) = cli.bn_calibration_frames {
         config.bn_calibration_frames = n;
+    }
+    if let Some(k) = cli.grad_accum {
+        config.grad_accum = k;
+    }
+}
+
+fn at_least_one(s: &str) -> std::result::Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(0) => Err("must be at least 1".to_string()),
+        Ok(n) => Ok(n),
+        Err(_) => Err(format!("`{s}` is not a whole number")),
     }
 }
 

@@ -9,6 +9,36 @@ use burn::tensor::backend::AutodiffBackend;
 use omnitrack_model::omnitrack::OmniTrack;
 use serde::{Deserialize, Serialize};
 
+/// Runs `$body` with the const `$d` set to `dims` (the ranks the network's parameters have).
+macro_rules! for_rank {
+    ($dims:expr, |$d:ident| $body:block) => {
+        match $dims {
+            1 => {
+                const $d: usize = 1;
+                $body
+            }
+            2 => {
+                const $d: usize = 2;
+                $body
+            }
+            3 => {
+                const $d: usize = 3;
+                $body
+            }
+            4 => {
+                const $d: usize = 4;
+                $body
+            }
+            5 => {
+                const $d: usize = 5;
+                $body
+            }
+            _ => {}
+        }
+    };
+}
+pub(crate) use for_rank;
+
 /// Optimizer settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct OptimConfig {
@@ -78,48 +108,66 @@ pub fn grad_norm<B: AutodiffBackend>(model: &OmniTrack<B>, grads: &GradientsPara
     visitor.sum.sqrt()
 }
 
-/// Scales every gradient of `model` by `factor`.
-fn scale_grads<B: AutodiffBackend>(model: &OmniTrack<B>, grads: &mut GradientsParams, factor: f64) {
+/// The gradients of a backward pass, by parameter of `model`.
+pub fn gradients<B: AutodiffBackend>(model: &OmniTrack<B>, raw: B::Gradients) -> GradientsParams {
+    GradientsParams::from_grads(raw, model)
+}
+
+/// The ids and ranks of a module's parameters.
+fn param_ids<B: Backend, M: Module<B>>(module: &M) -> Vec<(ParamId, usize)> {
     let mut ids = Ids(Vec::new());
-    Module::<B>::visit(model, &mut ids);
-    for (id, dims) in ids.0 {
-        match dims {
-            1 => rescale::<B::InnerBackend, 1>(grads, id, factor),
-            2 => rescale::<B::InnerBackend, 2>(grads, id, factor),
-            3 => rescale::<B::InnerBackend, 3>(grads, id, factor),
-            4 => rescale::<B::InnerBackend, 4>(grads, id, factor),
-            5 => rescale::<B::InnerBackend, 5>(grads, id, factor),
-            _ => {}
-        }
+    module.visit(&mut ids);
+    ids.0
+}
+
+/// Scales every gradient of `model` by `factor`.
+pub fn scale_grads<B: AutodiffBackend>(
+    model: &OmniTrack<B>,
+    grads: &mut GradientsParams,
+    factor: f64,
+) {
+    for (id, dims) in param_ids::<B, _>(model) {
+        for_rank!(dims, |D| {
+            if let Some(g) = grads.remove::<B::InnerBackend, D>(id) {
+                grads.register::<B::InnerBackend, D>(id, g * factor);
+            }
+        });
     }
 }
 
-fn rescale<B: Backend, const D: usize>(grads: &mut GradientsParams, id: ParamId, factor: f64) {
-    if let Some(g) = grads.remove::<B, D>(id) {
-        grads.register::<B, D>(id, g * factor);
+/// Moves the gradients of `module`'s parameters out of `grads`.
+fn split_off<B: AutodiffBackend, M: Module<B>>(
+    module: &M,
+    grads: &mut GradientsParams,
+) -> GradientsParams {
+    let mut part = GradientsParams::new();
+    for (id, dims) in param_ids::<B, _>(module) {
+        for_rank!(dims, |D| {
+            if let Some(g) = grads.remove::<B::InnerBackend, D>(id) {
+                part.register::<B::InnerBackend, D>(id, g);
+            }
+        });
     }
+    part
 }
 
-/// One optimizer update from the raw gradients of a backward pass: clips the global gradient
-/// norm, then steps the backbone at `backbone_lr` and everything else at `lr`. Returns the
-/// model and the gradient norm before clipping.
+/// One optimizer update from the gradients of a step (one clip's, or the mean of several):
+/// clips the global gradient norm, then steps the backbone at `backbone_lr` and everything
+/// else at `lr`. Returns the model and the gradient norm before clipping.
 pub fn apply<B: AutodiffBackend>(
     config: &OptimConfig,
     optim: &mut TrainOptimizer<B>,
     model: OmniTrack<B>,
-    mut raw: B::Gradients,
+    mut grads: GradientsParams,
     lr: f64,
     backbone_lr: f64,
 ) -> (OmniTrack<B>, f64) {
-    let mut backbone = GradientsParams::from_module(&mut raw, &model.backbone);
-    let mut rest = GradientsParams::from_grads(raw, &model);
-    let norm = (grad_norm(&model, &backbone).powi(2) + grad_norm(&model, &rest).powi(2)).sqrt();
+    let norm = grad_norm(&model, &grads);
     if config.max_grad_norm > 0.0 && norm > config.max_grad_norm {
-        let factor = config.max_grad_norm / norm;
-        scale_grads(&model, &mut backbone, factor);
-        scale_grads(&model, &mut rest, factor);
+        scale_grads(&model, &mut grads, config.max_grad_norm / norm);
     }
-    let model = optim.step(lr, model, rest);
+    let backbone = split_off(&model.backbone, &mut grads);
+    let model = optim.step(lr, model, grads);
     let model = optim.step(backbone_lr, model, backbone);
     (model, norm)
 }

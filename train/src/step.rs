@@ -11,6 +11,7 @@
 use burn::prelude::*;
 use burn::tensor::backend::AutodiffBackend;
 use omnitrack_data::clip::{Clip, ClipFrame};
+use omnitrack_data::rng::Rng;
 use omnitrack_model::feedback::{Carried, FeedbackEntry, FeedbackLoop};
 use omnitrack_model::host;
 use omnitrack_model::instances::TrackQueries;
@@ -51,22 +52,29 @@ struct Carry<B: Backend> {
 }
 
 /// The mean loss over the frames of `clip` (with the graph for backward) and its statistics.
+/// `seed` fixes the clip's training noise (each frame draws from its own sub-streams).
 pub fn clip_loss<B: AutodiffBackend + TrackerBackend>(
     model: &OmniTrack<B>,
     criterion: &CriterionConfig,
     clip: &Clip,
     device: &B::Device,
+    seed: u64,
 ) -> Result<(Tensor<B, 1>, ClipStats)> {
     let mut feedback = FeedbackLoop::<B>::default();
     feedback.start();
     let mut carry: Option<Carry<B>> = None;
     let mut total = Tensor::<B, 1>::zeros([1], device);
     let mut stats = ClipStats::default();
-    for frame in &clip.frames {
+    for (t, frame) in clip.frames.iter().enumerate() {
         let targets = FrameTargets::from_frame(frame);
-        let (tracks, keys) = track_queries(model, &mut feedback, carry.take())?;
+        // Two noise streams per frame: the FlexiTrack instances' and the denoising queries'.
+        let noise = Rng::new(seed).fork(t as u64);
+        let flexi_seed = noise.fork(0).next_u64();
+        let dn_seed = noise.fork(1).next_u64();
+        let (tracks, keys) = track_queries(model, &mut feedback, carry.take(), flexi_seed)?;
         let image = image_tensor::<B>(frame, clip.height, clip.width, device)?;
-        let denoising = model.denoising_queries(boxes_tensor(&targets, device), &targets.labels);
+        let denoising =
+            model.denoising_queries(boxes_tensor(&targets, device), &targets.labels, dn_seed);
         let output = model
             .forward(FrameInput {
                 image,
@@ -81,7 +89,7 @@ pub fn clip_loss<B: AutodiffBackend + TrackerBackend>(
         feedback.next_frame();
     }
     let frames = clip.frames.len().max(1) as f64;
-    scale(&mut stats, 1.0 / frames);
+    stats.scale(1.0 / frames);
     Ok((total / frames, stats))
 }
 
@@ -91,10 +99,11 @@ fn track_queries<B: AutodiffBackend + TrackerBackend>(
     model: &OmniTrack<B>,
     feedback: &mut FeedbackLoop<B>,
     carry: Option<Carry<B>>,
+    noise: u64,
 ) -> Result<(Option<TrackQueries<B>>, Vec<TrackKey>)> {
     let (keys, carried) = carry.map_or((vec![], None), |c| (c.keys, Some(c.carried)));
     let queries = feedback
-        .track_queries(model, carried, true)
+        .track_queries(model, carried, Some(noise))
         .map_err(|e| TrainError::InvalidInput(e.to_string()))?;
     match queries {
         Some(queries) => Ok((Some(queries), keys)),
@@ -179,17 +188,32 @@ fn accumulate<B: Backend>(
     stats.objects += objects as f64;
 }
 
-fn scale(stats: &mut ClipStats, f: f64) {
-    for v in [
-        &mut stats.loss,
-        &mut stats.class,
-        &mut stats.bbox,
-        &mut stats.giou,
-        &mut stats.denoising,
-        &mut stats.proposals,
-        &mut stats.tracks,
-        &mut stats.objects,
-    ] {
-        *v *= f;
+impl ClipStats {
+    fn fields(&mut self) -> [&mut f64; 8] {
+        [
+            &mut self.loss,
+            &mut self.class,
+            &mut self.bbox,
+            &mut self.giou,
+            &mut self.denoising,
+            &mut self.proposals,
+            &mut self.tracks,
+            &mut self.objects,
+        ]
+    }
+
+    /// Adds `other`, field by field.
+    pub fn add(&mut self, other: &ClipStats) {
+        let mut other = *other;
+        for (v, o) in self.fields().into_iter().zip(other.fields()) {
+            *v += *o;
+        }
+    }
+
+    /// Multiplies every field by `f`.
+    pub fn scale(&mut self, f: f64) {
+        for v in self.fields() {
+            *v *= f;
+        }
     }
 }

@@ -4,9 +4,10 @@
 
 use burn::nn::{Embedding, EmbeddingConfig};
 use burn::prelude::*;
-use burn::tensor::Distribution;
+use omnitrack_data::rng::Rng;
 
 use super::layout::QueryLayout;
+use super::noise::host_noise;
 use crate::boxes::{cxcywh_to_xyxy, xyxy_to_cxcywh};
 
 /// Configuration of [`DenoisingInstances`].
@@ -78,19 +79,26 @@ impl<B: Backend> DenoisingInstances<B> {
 
     /// Noised copies of the ground truth: group g holds M positives (noise < λ) then M negatives
     /// (λ ≤ noise < 2λ, to be classified as background). `None` when the frame has no object.
-    /// Randomness comes from the backend's generator (seed it for reproducible runs).
+    ///
+    /// The noise is drawn on the host from `seed` alone (`noise.rs` says why).
     ///
     /// # Shapes
     /// - `boxes`: `[M, 4]` normalised cxcywh; `labels`: `M` class indices
-    pub fn build(&self, boxes: Tensor<B, 2>, labels: &[usize]) -> Option<DenoisingQueries<B>> {
+    pub fn build(
+        &self,
+        boxes: Tensor<B, 2>,
+        labels: &[usize],
+        seed: u64,
+    ) -> Option<DenoisingQueries<B>> {
         let [m, _] = boxes.dims();
         if m == 0 {
             return None;
         }
         let groups = self.groups_for(m);
         let device = boxes.device();
-        let anchors = self.noised_boxes(boxes, groups);
-        let labels = self.noised_labels(labels, groups, &device);
+        let mut rng = Rng::new(seed);
+        let anchors = self.noised_boxes(boxes, groups, &mut rng);
+        let labels = self.noised_labels(labels, groups, &mut rng, &device);
         Some(DenoisingQueries {
             content: self.label_embed.forward(labels),
             anchors: anchors.reshape([1, 2 * groups * m, 4]),
@@ -115,7 +123,7 @@ impl<B: Backend> DenoisingInstances<B> {
     }
 
     /// `[G, 2, M, 4]` noised boxes (index 1: 0 positive, 1 negative).
-    fn noised_boxes(&self, boxes: Tensor<B, 2>, groups: usize) -> Tensor<B, 4> {
+    fn noised_boxes(&self, boxes: Tensor<B, 2>, groups: usize, rng: &mut Rng) -> Tensor<B, 4> {
         let [m, _] = boxes.dims();
         let device = boxes.device();
         let base = boxes
@@ -123,13 +131,10 @@ impl<B: Backend> DenoisingInstances<B> {
             .repeat_dim(0, groups)
             .repeat_dim(1, 2);
         let half_wh = base.clone().narrow(3, 2, 2).repeat_dim(3, 2) * 0.5;
-        let sign = Tensor::<B, 4>::random([groups, 2, m, 4], Distribution::Bernoulli(0.5), &device)
-            * 2.0
-            - 1.0;
+        let shape = [groups, 2, m, 4];
+        let sign = host_noise::<B, 4>(shape, &device, || rng.sign());
         let negative = Tensor::<B, 1>::from_floats([0.0, 1.0], &device).reshape([1, 2, 1, 1]);
-        let magnitude =
-            Tensor::<B, 4>::random([groups, 2, m, 4], Distribution::Uniform(0.0, 1.0), &device)
-                + negative;
+        let magnitude = host_noise::<B, 4>(shape, &device, || rng.unit()) + negative;
         let shift = sign * magnitude * half_wh * self.box_noise_scale;
         let xyxy = (cxcywh_to_xyxy(base) + shift).clamp(0.0, 1.0);
         let cxcywh = xyxy_to_cxcywh(xyxy);
@@ -144,23 +149,22 @@ impl<B: Backend> DenoisingInstances<B> {
         &self,
         labels: &[usize],
         groups: usize,
+        rng: &mut Rng,
         device: &B::Device,
     ) -> Tensor<B, 2, Int> {
         let m = labels.len();
         let n = 2 * groups * m;
-        let values: Vec<i64> = (0..n).map(|k| labels[k % m] as i64).collect();
-        let clean = Tensor::<B, 1, Int>::from_data(TensorData::new(values, [n]), device);
-        if self.num_classes < 2 || self.label_noise_ratio <= 0.0 {
-            return clean.reshape([1, n]);
-        }
-        let flip = Tensor::<B, 1>::random([n], Distribution::Uniform(0.0, 1.0), device)
-            .lower_elem(self.label_noise_ratio * 0.5);
-        let random = Tensor::<B, 1, Int>::random(
-            [n],
-            Distribution::Uniform(0.0, self.num_classes as f64),
-            device,
-        );
-        clean.mask_where(flip, random).reshape([1, n])
+        let flips = self.num_classes >= 2 && self.label_noise_ratio > 0.0;
+        let values: Vec<i64> = (0..n)
+            .map(|k| {
+                if flips && rng.chance(self.label_noise_ratio * 0.5) {
+                    rng.below(self.num_classes) as i64
+                } else {
+                    labels[k % m] as i64
+                }
+            })
+            .collect();
+        Tensor::<B, 1, Int>::from_data(TensorData::new(values, [n]), device).reshape([1, n])
     }
 }
 
@@ -193,9 +197,8 @@ mod tests {
 
     #[test]
     fn positives_stay_close_and_negatives_move_further() {
-        NdArray::<f32>::seed(&Default::default(), 7);
         let dn = instances(400);
-        let q = dn.build(gt(), &[0, 0]).unwrap();
+        let q = dn.build(gt(), &[0, 0], 7).unwrap();
         assert_eq!((q.groups, q.group_size), (5, 2));
         assert_eq!(q.content.dims(), [1, 20, 8]);
         let anchors = q.anchors.reshape([5, 2, 2, 4]);
@@ -239,7 +242,7 @@ mod tests {
     #[test]
     fn no_ground_truth_no_queries() {
         let empty = Tensor::<NdArray, 2>::zeros([0, 4], &Default::default());
-        assert!(instances(100).build(empty, &[]).is_none());
+        assert!(instances(100).build(empty, &[], 7).is_none());
         let layout = DenoisingInstances::<NdArray>::layout(None, 3, 10);
         assert_eq!(layout.len(), 13);
     }

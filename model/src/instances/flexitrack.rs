@@ -4,8 +4,9 @@
 //! the history.
 
 use burn::prelude::*;
-use burn::tensor::Distribution;
+use omnitrack_data::rng::Rng;
 
+use super::noise::host_noise;
 use crate::boxes::{cxcywh_to_xyxy, xyxy_to_cxcywh};
 
 /// Configuration of [`FlexiTrackInstances`]: the training noise magnitudes.
@@ -46,8 +47,9 @@ pub struct TrackQueries<B: Backend> {
 }
 
 impl FlexiTrackInstances {
-    /// Builds the queries of N tracklets; with `training` the noise is added (randomness from
-    /// the backend's generator).
+    /// Builds the queries of N tracklets. In training (`noise` the seed of this frame's noise)
+    /// the noise is added, drawn on the host from the seed (`noise.rs` says why); `None` at
+    /// inference.
     ///
     /// # Shapes
     /// - `content`: `[N, d]`, `anchors`: `[N, 4]` normalised cxcywh
@@ -55,12 +57,15 @@ impl FlexiTrackInstances {
         &self,
         content: Tensor<B, 2>,
         anchors: Tensor<B, 2>,
-        training: bool,
+        noise: Option<u64>,
     ) -> TrackQueries<B> {
-        let (content, anchors) = if training {
-            (self.noisy_content(content), self.noisy_anchors(anchors))
-        } else {
-            (content, anchors)
+        let (content, anchors) = match noise {
+            Some(seed) => {
+                let mut rng = Rng::new(seed);
+                let content = self.noisy_content(content, &mut rng);
+                (content, self.noisy_anchors(anchors, &mut rng))
+            }
+            None => (content, anchors),
         };
         TrackQueries {
             content: content.unsqueeze(),
@@ -68,28 +73,24 @@ impl FlexiTrackInstances {
         }
     }
 
-    fn noisy_content<B: Backend>(&self, content: Tensor<B, 2>) -> Tensor<B, 2> {
+    fn noisy_content<B: Backend>(&self, content: Tensor<B, 2>, rng: &mut Rng) -> Tensor<B, 2> {
         if self.content_noise <= 0.0 {
             return content;
         }
-        let noise = Tensor::random(
-            content.dims(),
-            Distribution::Normal(0.0, self.content_noise),
-            &content.device(),
-        );
+        let noise = host_noise::<B, 2>(content.dims(), &content.device(), || {
+            rng.normal(0.0, self.content_noise)
+        });
         content + noise
     }
 
-    fn noisy_anchors<B: Backend>(&self, anchors: Tensor<B, 2>) -> Tensor<B, 2> {
+    fn noisy_anchors<B: Backend>(&self, anchors: Tensor<B, 2>, rng: &mut Rng) -> Tensor<B, 2> {
         if self.anchor_noise <= 0.0 {
             return anchors;
         }
         let half_wh = anchors.clone().narrow(1, 2, 2).repeat_dim(1, 2) * 0.5;
-        let unit = Tensor::random(
-            anchors.dims(),
-            Distribution::Uniform(-1.0, 1.0),
-            &anchors.device(),
-        );
+        let unit = host_noise::<B, 2>(anchors.dims(), &anchors.device(), || {
+            rng.uniform(-1.0, 1.0)
+        });
         let xyxy = (cxcywh_to_xyxy(anchors) + unit * half_wh * self.anchor_noise).clamp(0.0, 1.0);
         let cxcywh = xyxy_to_cxcywh(xyxy);
         let centre = cxcywh.clone().narrow(1, 0, 2);
@@ -123,7 +124,7 @@ mod tests {
         let q = FlexiTrackInstancesConfig::new().init().forward(
             content.clone(),
             anchors.clone(),
-            false,
+            None,
         );
         assert_eq!(q.content.dims(), [1, 3, 4]);
         q.content
@@ -138,12 +139,11 @@ mod tests {
 
     #[test]
     fn training_noise_is_bounded_by_the_config() {
-        NdArray::<f32>::seed(&Default::default(), 3);
         let (content, anchors) = inputs();
         let q = FlexiTrackInstancesConfig::new()
             .with_anchor_noise(0.5)
             .init()
-            .forward(content.clone(), anchors.clone(), true);
+            .forward(content.clone(), anchors.clone(), Some(3));
         let moved = (q.content.squeeze::<2>() - content)
             .abs()
             .max()

@@ -22,6 +22,7 @@ pub mod denoising;
 pub mod flexitrack;
 pub mod layout;
 pub mod learnable;
+mod noise;
 pub mod query_selection;
 
 pub use denoising::{DenoisingConfig, DenoisingInstances, DenoisingQueries};

@@ -1,6 +1,6 @@
 //! The training loop (docs/architecture.md, "One frame"): clips in order from the seeded clip
-//! loader, one AdamW update per clip, checkpoints, logs, periodic validation and the wall-clock
-//! budget.
+//! loader, one AdamW update per step of `devices × grad_accum` clips (`parallel.rs`),
+//! checkpoints, logs, periodic validation and the wall-clock budget.
 //!
 //! [`Trainer::new`] sets a run up ([`setup`]), [`Trainer::run`] trains it ([`run`]), and
 //! validation and the plots it updates are in [`validate`].
@@ -18,6 +18,7 @@ use crate::config::TrainConfig;
 use crate::data::RunData;
 use crate::log::{CsvLog, ValidationMetrics};
 use crate::optim::TrainOptimizer;
+use crate::parallel::Devices;
 use crate::step::ClipStats;
 
 mod run;
@@ -68,7 +69,7 @@ pub struct RunSummary {
 /// A run in progress.
 pub struct Trainer<B: AutodiffBackend> {
     config: TrainConfig,
-    device: B::Device,
+    devices: Devices<B>,
     run_dir: PathBuf,
     model: OmniTrack<B>,
     optim: TrainOptimizer<B>,

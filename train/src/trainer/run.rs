@@ -3,6 +3,7 @@
 use std::time::Instant;
 
 use burn::tensor::backend::AutodiffBackend;
+use omnitrack_data::clip::Clip;
 use omnitrack_data::rng::mix64;
 use omnitrack_model::ops::TrackerBackend;
 
@@ -11,7 +12,8 @@ use crate::checkpoint;
 use crate::config::Budget;
 use crate::optim;
 use crate::schedule::fit_to_budget;
-use crate::step::{ClipStats, clip_loss};
+use crate::parallel::{StepClip, StepGradients};
+use crate::step::ClipStats;
 use crate::{Result, TrainError};
 
 /// Columns of the training log after `step`.
@@ -91,31 +93,21 @@ where
 
     fn train_step(&mut self, progress: &mut dyn Progress) -> Result<()> {
         let t0 = Instant::now();
-        let skipped_before = self.loader.stats().skipped.skipped;
-        let clip = self
-            .loader
-            .next_clip()
-            .map_err(|error| TrainError::UnreadableFrame {
-                error,
-                step: self.state.step,
-                run_dir: self.run_dir.clone(),
-            })?;
-        if skipped_before == 0
-            && let Some(first) = self.loader.stats().skipped.messages.first()
-        {
-            progress.note(&format!(
-                "a training clip was left out (a frame cannot be read): {first}; the run's \
-                 summary counts all of them"
-            ));
-        }
-        B::seed(&self.device, step_seed(self.config.seed, self.state.step));
-        let (loss, mut stats) =
-            clip_loss(&self.model, &self.config.criterion, &clip, &self.device)?;
         let step = self.state.step;
+        let clips = (0..self.clips_per_step())
+            .map(|i| {
+                Ok(StepClip {
+                    clip: self.next_clip(progress)?,
+                    seed: clip_seed(self.config.seed, step, i),
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let StepGradients { grads, mut stats } =
+            self.devices
+                .step_gradients(&self.model, &self.config.criterion, clips)?;
         let lr = self.state.schedule.lr_at(step);
         let mut grad_norm = f64::NAN;
-        if stats.loss.is_finite() {
-            let grads = loss.backward();
+        if let Some(grads) = grads {
             let model = self.model.clone();
             let backbone_lr = self.state.schedule.backbone_lr_at(step);
             let (model, norm) = optim::apply(
@@ -156,6 +148,34 @@ where
         Ok(())
     }
 
+    /// Clips per optimizer step: one per device per accumulated clip.
+    fn clips_per_step(&self) -> usize {
+        self.devices.len() * self.config.grad_accum.max(1)
+    }
+
+    /// The next training clip. A frame that cannot be read stops the step (`stopped_by`); one
+    /// left out with `skip_bad_frames` is announced once.
+    fn next_clip(&mut self, progress: &mut dyn Progress) -> Result<Clip> {
+        let skipped_before = self.loader.stats().skipped.skipped;
+        let clip = self
+            .loader
+            .next_clip()
+            .map_err(|error| TrainError::UnreadableFrame {
+                error,
+                step: self.state.step,
+                run_dir: self.run_dir.clone(),
+            })?;
+        if skipped_before == 0
+            && let Some(first) = self.loader.stats().skipped.messages.first()
+        {
+            progress.note(&format!(
+                "a training clip was left out (a frame cannot be read): {first}; the run's \
+                 summary counts all of them"
+            ));
+        }
+        Ok(clip)
+    }
+
     /// Fits the schedule to the run's length under its budget ([`Schedule::refit`]), which a
     /// resume may have changed. A wall-clock budget is turned into steps at the time per step
     /// so far, once [`PROBE_STEPS`] steps have measured it.
@@ -164,8 +184,9 @@ where
         let total = match self.config.budget {
             Budget::Steps(n) => n,
             Budget::Epochs(epochs) => {
-                let frames = self.data.train_size().frames;
-                epochs * (frames / self.config.clip_len.max(1)) as u64
+                // A pass over the clips, each step taking `clips_per_step` of them.
+                let clips = self.data.train_size().frames / self.config.clip_len.max(1);
+                epochs * (clips / self.clips_per_step()).max(1) as u64
             }
             Budget::Minutes(minutes) => {
                 if done < PROBE_STEPS {
@@ -205,8 +226,10 @@ where
 
 /// The backend seed of a step: a pure function of the run seed and the step, so a resumed run
 /// draws the same noise.
-fn step_seed(seed: u64, step: u64) -> u64 {
-    mix64(seed ^ step.wrapping_mul(0x9E37_79B9_7F4A_7C15))
+/// The seed of the `index`-th clip of `step`: fixed by the run's seed and the clip's place in
+/// the step, whichever device trains it.
+fn clip_seed(seed: u64, step: u64, index: usize) -> u64 {
+    mix64(mix64(seed ^ step.wrapping_mul(0x9E37_79B9_7F4A_7C15)) ^ index as u64)
 }
 
 fn log_row(lr: f64, s: &ClipStats, grad_norm: f64, seconds: f64) -> Vec<f64> {

@@ -5,7 +5,8 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
-use burn::module::Module;
+use burn::module::{Module, ModuleVisitor, Param};
+use burn::prelude::{Backend, Tensor};
 use burn::optim::Optimizer;
 use burn::tensor::backend::AutodiffBackend;
 use omnitrack_data::clip::ClipLoader;
@@ -20,6 +21,7 @@ use crate::config::{Budget, TrainConfig};
 use crate::data::RunData;
 use crate::log::{CsvLog, VALIDATION_COLUMNS};
 use crate::optim::TrainOptimizer;
+use crate::parallel::Devices;
 use crate::schedule::Schedule;
 use crate::{Result, TrainError};
 
@@ -37,14 +39,28 @@ where
     B: AutodiffBackend + TrackerBackend,
     B::InnerBackend: TrackerBackend,
 {
-    /// Starts a new run in `run_dir`, or resumes the one there.
+    /// Starts a new run in `run_dir`, or resumes the one there, on one device.
     pub fn new(
         config: TrainConfig,
         run_dir: &Path,
         resume: bool,
         device: B::Device,
     ) -> Result<Self> {
-        let start = starting_point::<B>(&config, run_dir, resume, &device)?;
+        Self::on_devices(config, run_dir, resume, vec![device])
+    }
+
+    /// Starts a new run in `run_dir`, or resumes the one there, data-parallel over `devices`
+    /// (the first holds the network; `parallel.rs`). `config.devices` must be their
+    /// number.
+    pub fn on_devices(
+        config: TrainConfig,
+        run_dir: &Path,
+        resume: bool,
+        devices: Vec<B::Device>,
+    ) -> Result<Self> {
+        check_steps_config(&config, devices.len())?;
+        let devices = Devices::new(devices, &config.model)?;
+        let start = starting_point::<B>(&config, run_dir, resume, devices.main())?;
         // After the checks above, so that a refused start leaves no empty run folder.
         let data = prepare_run_folder(&config, run_dir)?;
         let mut state = start.state;
@@ -59,7 +75,7 @@ where
         let resumed_at = resume.then_some(state.step);
         let mut trainer = Self {
             config,
-            device,
+            devices,
             run_dir: run_dir.to_path_buf(),
             model: start.model,
             optim: start.optim,
@@ -79,6 +95,23 @@ where
     }
 }
 
+/// Refuses a step that takes no clip, and a device list that the configuration does not
+/// record.
+fn check_steps_config(config: &TrainConfig, devices: usize) -> Result<()> {
+    if config.grad_accum == 0 {
+        return Err(TrainError::InvalidInput(
+            "--grad-accum must be at least 1 (clips per step on each device)".to_string(),
+        ));
+    }
+    if config.devices != devices {
+        return Err(TrainError::InvalidInput(format!(
+            "the configuration records {} training devices, but {devices} were given",
+            config.devices
+        )));
+    }
+    Ok(())
+}
+
 /// The seeded fresh network, optimizer and state, replaced by the checkpoint's when resuming;
 /// a new run takes its network from `--init` or its backbone from torchvision weights.
 fn starting_point<B>(
@@ -92,6 +125,9 @@ where
 {
     B::seed(device, config.seed);
     let mut model = config.model.init::<B>(device)?;
+    if !resume && config.init.is_none() {
+        initialise_now(&model);
+    }
     let mut optim = config.optim.init::<B>();
     let mut state = fresh_state(config)?;
     let mut backbone_load = None;
@@ -113,6 +149,20 @@ where
         state,
         backbone_load,
     })
+}
+
+/// Draws every parameter of a fresh network now, in the module's visiting order. Burn
+/// initialises a parameter when it is first read, so without this the values a seed gives
+/// would depend on which code reads them first: the first forward pass on one device, or the
+/// copy to the other devices when there are several.
+fn initialise_now<B: AutodiffBackend>(model: &OmniTrack<B>) {
+    struct Touch;
+    impl<B: Backend> ModuleVisitor<B> for Touch {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<B, D>>) {
+            let _ = param.val();
+        }
+    }
+    model.visit(&mut Touch);
 }
 
 /// Makes `run_dir` and prepares the run's data in it. A folder made here goes again when its

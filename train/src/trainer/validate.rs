@@ -31,7 +31,7 @@ where
             .data
             .calibration_frames(self.config.bn_calibration_frames, &clip)
             .filter_map(
-                |f| match f.and_then(|f| image_tensor::<B>(&f, h, w, &self.device)) {
+                |f| match f.and_then(|f| image_tensor::<B>(&f, h, w, self.devices.main())) {
                     Ok(t) => Some(t),
                     Err(e) => {
                         unread += 1;
@@ -61,7 +61,7 @@ where
         let summary = match validate(
             self.model.valid(),
             self.config.extend_fraction,
-            &self.device,
+            self.devices.main(),
             &self.data,
             Mode::Auto,
             &out,

@@ -101,19 +101,37 @@ pub fn load_network(config: &TrainConfig, dir: &Path) -> OmniTrack<B> {
     model.load_record(loaded.model)
 }
 
-/// Every float parameter and statistic of a module, concatenated.
-struct Flatten(Vec<f32>);
+/// The float parameters (and statistics, unless `trainable_only`) of a module, concatenated.
+struct Flatten {
+    values: Vec<f32>,
+    trainable_only: bool,
+}
 
 impl ModuleVisitor<B> for Flatten {
     fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<B, D>>) {
-        self.0
-            .extend(param.val().into_data().to_vec::<f32>().unwrap());
+        let value = param.val();
+        if !self.trainable_only || value.is_require_grad() {
+            self.values
+                .extend(value.into_data().to_vec::<f32>().unwrap());
+        }
     }
+}
+
+fn flattened<M: Module<B>>(module: &M, trainable_only: bool) -> Vec<f32> {
+    let mut all = Flatten {
+        values: Vec::new(),
+        trainable_only,
+    };
+    module.visit(&mut all);
+    all.values
 }
 
 /// Every float parameter and statistic of `module`, in visiting order.
 pub fn flatten<M: Module<B>>(module: &M) -> Vec<f32> {
-    let mut all = Flatten(Vec::new());
-    module.visit(&mut all);
-    all.0
+    flattened(module, false)
+}
+
+/// Every trainable parameter of `module` (no BatchNorm statistics), in visiting order.
+pub fn flatten_trainable<M: Module<B>>(module: &M) -> Vec<f32> {
+    flattened(module, true)
 }
