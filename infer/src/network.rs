@@ -343,8 +343,8 @@ mod tests {
     use super::*;
     use burn::backend::NdArray;
     use burn::record::{FullPrecisionSettings, NamedMpkBytesRecorder, Recorder};
-    use omnitrack_model::record_layout::on_record_stack;
     use omnitrack_model::preset::Preset;
+    use omnitrack_model::record_layout::on_record_stack;
 
     #[test]
     fn without_flexitrack_every_live_tracklet_still_gets_a_track_output() {

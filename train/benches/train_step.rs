@@ -41,8 +41,8 @@ fn bench<B: AutodiffBackend + TrackerBackend>(
     for step in 0..=steps {
         let clip = loader.next_clip().map_err(|e| e.to_string())?;
         let t0 = Instant::now();
-        let (loss, _) =
-            clip_loss(&model, &config.criterion, &clip, &device, step as u64).map_err(|e| e.to_string())?;
+        let (loss, _, _) = clip_loss(&model, &config.criterion, &clip, &device, step as u64, None)
+            .map_err(|e| e.to_string())?;
         let grads = optim::gradients(&model, loss.backward());
         model = optim::apply(&config.optim, &mut optimizer, model, grads, 1e-4, 1e-4).0;
         // The first step (allocation, warm-up) is not counted.

@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use omnitrack_data::clip::{AugmentConfig, ClipConfig, JRDB_EXTEND_FRACTION};
+use omnitrack_data::clip::{AugmentConfig, ClipConfig, JRDB_EXTEND_FRACTION, WalkConfig};
 use omnitrack_model::backbone::BatchNormMode;
 use omnitrack_model::dssm::DssmLevels;
 use omnitrack_model::omnitrack::OmniTrackConfig;
@@ -115,6 +115,11 @@ pub struct TrainConfig {
     /// (data parallelism; `crate::parallel`). A step takes `devices × grad_accum` clips.
     #[serde(default = "one")]
     pub devices: usize,
+    /// Clips per episode of the walks the clips are drawn on (`WalkConfig`), so that the
+    /// ExpertTrack Memory carries from one clip to the next; 0: every clip on its own, with
+    /// empty banks (runs saved before walks existed).
+    #[serde(default)]
+    pub walk_clips: usize,
 }
 
 /// Runs saved before gradient accumulation and several devices took one clip per step.
@@ -194,6 +199,9 @@ impl TrainConfig {
             backbone_weights: None,
             grad_accum: 1,
             devices: 1,
+            // Episodes of 8 clips: with two-frame clips, 16 frames, enough to fill the banks'
+            // n_m = 8 entries as at inference.
+            walk_clips: 8,
         }
     }
 
@@ -215,6 +223,10 @@ impl TrainConfig {
             seed: self.seed,
             workers: self.workers,
             skip_bad_frames: self.skip_bad_frames,
+            walks: (self.walk_clips > 0).then(|| WalkConfig {
+                walks: self.devices.max(1) * self.grad_accum.max(1),
+                clips: self.walk_clips,
+            }),
             ..ClipConfig::small()
         }
     }

@@ -106,9 +106,13 @@ mod tests {
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
         let one = DeviceSpec::Count(1).devices::<NdArray>(None).unwrap();
         assert_eq!(one.len(), 1);
-        let err = DeviceSpec::Count(cores + 1).devices::<NdArray>(None).unwrap_err();
+        let err = DeviceSpec::Count(cores + 1)
+            .devices::<NdArray>(None)
+            .unwrap_err();
         assert!(err.to_string().contains("CPU core"), "{err}");
-        let err = DeviceSpec::List(vec![0, 1]).devices::<NdArray>(None).unwrap_err();
+        let err = DeviceSpec::List(vec![0, 1])
+            .devices::<NdArray>(None)
+            .unwrap_err();
         assert!(err.to_string().contains("one device"), "{err}");
     }
 }

@@ -12,8 +12,8 @@ use omnitrack_model::dssm::DssmLevels;
 use omnitrack_model::omnitrack::check_input_size;
 use omnitrack_model::preset::Preset;
 use omnitrack_train::checkpoint::{BEST_DIR, CHECKPOINT_DIR, read_state};
-use omnitrack_train::devices::DeviceSpec;
 use omnitrack_train::config::{BackboneWeights, Budget, DataSource, NetworkChange, TrainConfig};
+use omnitrack_train::devices::DeviceSpec;
 use omnitrack_train::log::ValidationMetrics;
 use omnitrack_train::step::ClipStats;
 use omnitrack_train::trainer::{Progress, Trainer};
@@ -156,6 +156,12 @@ struct Cli {
     /// Default: one device, or with --resume the run's number.
     #[arg(long, value_name = "N|LIST")]
     devices: Option<DeviceSpec>,
+    /// Clips per episode of the walks through the training sequences: consecutive clips of an
+    /// episode continue each other, and the ExpertTrack Memory's banks carry from one to the
+    /// next, so the memory trains as it runs (0: every clip on its own, with empty banks;
+    /// default 8).
+    #[arg(long, value_name = "N")]
+    walk_clips: Option<usize>,
     /// No progress bar (one line per validation only).
     #[arg(long)]
     quiet: bool,
@@ -187,7 +193,10 @@ fn run(cli: Cli) -> Result<()> {
         config.init = Some(found);
     }
     let gpu = omnitrack_infer::network::GPU_BACKEND;
-    let spec = cli.devices.clone().unwrap_or(DeviceSpec::Count(config.devices));
+    let spec = cli
+        .devices
+        .clone()
+        .unwrap_or(DeviceSpec::Count(config.devices));
     let devices = spec.devices::<Backend>(gpu)?;
     if let Some(gpu) = gpu {
         for device in &devices {
@@ -309,6 +318,9 @@ fn config_from(cli: &Cli) -> Result<TrainConfig> {
     }
     if let Some(m) = cli.validate_every {
         c.validate_every_minutes = m;
+    }
+    if let Some(n) = cli.walk_clips {
+        c.walk_clips = n;
     }
     if let Some(path) = &cli.backbone_weights {
         c.backbone_weights = Some(BackboneWeights::of(path)?);

@@ -22,6 +22,12 @@
 //! the clips are trained on every device and joined first; only when all succeeded do the
 //! devices meet in the all-reduce.
 //!
+//! On walks (`omnitrack_data::clip::WalkConfig`, one walk per clip of a step) a clip that
+//! continues its walk's clip of the step before starts from the memory banks that clip left
+//! ([`crate::step::clip_loss`]). Walk `i` is trained by device `i mod N` at every step, so its
+//! banks stay on that device; a walk whose clip lands elsewhere (after a clip left out as
+//! unreadable shifted the stream) starts with empty banks.
+//!
 //! A parameter that a clip's graph does not reach (the FlexiTrack projections in a clip with
 //! no carried object) has no gradient, and the all-reduce needs the same parameters on every
 //! device. Each device fills such gradients with zeros, and a count of the devices that had
@@ -34,7 +40,8 @@ use burn::optim::{GradientsAccumulator, GradientsParams};
 use burn::prelude::*;
 use burn::tensor::TensorPrimitive;
 use burn::tensor::backend::AutodiffBackend;
-use omnitrack_data::clip::Clip;
+use omnitrack_data::clip::{Clip, WalkPlace};
+use omnitrack_model::feedback::FeedbackLoop;
 use omnitrack_model::omnitrack::{OmniTrack, OmniTrackConfig};
 use omnitrack_model::ops::TrackerBackend;
 
@@ -43,12 +50,25 @@ use crate::optim::{self, for_rank};
 use crate::step::{ClipStats, clip_loss};
 use crate::{Result, TrainError};
 
-/// A clip of a step and the seed of its denoising noise.
+/// A clip of a step and the seed of its training noise.
 pub(crate) struct StepClip {
     /// The clip.
     pub clip: Clip,
     /// Seed of its noise, fixed by the step and the clip's place in it.
     pub seed: u64,
+}
+
+/// A clip with the feedback state it starts from.
+struct DeviceClip<B: Backend> {
+    clip: StepClip,
+    memory: Option<FeedbackLoop<B>>,
+}
+
+/// What a walk's latest clip left: where it was, on which device, and the feedback state.
+struct WalkState<B: Backend> {
+    place: WalkPlace,
+    device: usize,
+    feedback: FeedbackLoop<B>,
 }
 
 /// The gradients of one step and the statistics of its clips.
@@ -67,6 +87,8 @@ pub(crate) struct Devices<B: AutodiffBackend> {
     network: OmniTrackConfig,
     /// The other devices' copies of the network, made at the first step.
     replicas: Vec<Option<OmniTrack<B>>>,
+    /// The feedback state each walk's latest clip left, by walk.
+    walks: Vec<Option<WalkState<B>>>,
 }
 
 impl<B> Devices<B>
@@ -77,7 +99,9 @@ where
     /// registration waits for all of them, so each registers on a thread of its own).
     pub(crate) fn new(devices: Vec<B::Device>, network: &OmniTrackConfig) -> Result<Self> {
         if devices.is_empty() {
-            return Err(TrainError::InvalidInput("no device to train on".to_string()));
+            return Err(TrainError::InvalidInput(
+                "no device to train on".to_string(),
+            ));
         }
         if devices.len() > 1 {
             register::<B>(&devices)?;
@@ -87,6 +111,7 @@ where
             devices,
             network: network.clone(),
             replicas,
+            walks: Vec::new(),
         })
     }
 
@@ -109,16 +134,26 @@ where
     ) -> Result<StepGradients> {
         let n = self.devices.len();
         let count = clips.len();
-        let mut shares: Vec<Vec<StepClip>> = (0..n).map(|_| Vec::new()).collect();
+        let mut shares: Vec<Vec<DeviceClip<B>>> = (0..n).map(|_| Vec::new()).collect();
         for (i, clip) in clips.into_iter().enumerate() {
-            shares[i % n].push(clip);
+            let memory = self.walk_memory(&clip.clip, i % n);
+            shares[i % n].push(DeviceClip { clip, memory });
         }
-        let sums = if n == 1 {
+        let mut sums = if n == 1 {
             let share = shares.pop().unwrap_or_default();
-            vec![device_sum(model, criterion, &share, self.main())?]
+            vec![device_sum(model, criterion, share, self.main())?]
         } else {
             self.sums_in_parallel(model, criterion, shares)?
         };
+        for (device, sum) in sums.iter_mut().enumerate() {
+            for (place, feedback) in sum.walks.drain(..) {
+                self.keep_walk(WalkState {
+                    place,
+                    device,
+                    feedback,
+                });
+            }
+        }
         let finite = sums.iter().all(|s| s.finite);
         let stats = mean_stats(sums.iter().flat_map(|s| s.stats.iter()), count);
         let grads = if n == 1 {
@@ -135,14 +170,30 @@ where
         Ok(StepGradients { grads, stats })
     }
 
+    /// The feedback state `clip` starts from on `device`: its walk's, when it continues the
+    /// clip that walk trained last, on the same device.
+    fn walk_memory(&mut self, clip: &Clip, device: usize) -> Option<FeedbackLoop<B>> {
+        let place = clip.walk?;
+        let state = self.walks.get_mut(place.walk)?.take()?;
+        (place.follows(&state.place) && state.device == device).then_some(state.feedback)
+    }
+
+    fn keep_walk(&mut self, state: WalkState<B>) {
+        let walk = state.place.walk;
+        if self.walks.len() <= walk {
+            self.walks.resize_with(walk + 1, || None);
+        }
+        self.walks[walk] = Some(state);
+    }
+
     /// Phase one: every device trains its share of the clips, the first on `model` itself on
     /// this thread, the others on their copies on threads of their own.
     fn sums_in_parallel(
         &mut self,
         model: &OmniTrack<B>,
         criterion: &CriterionConfig,
-        mut shares: Vec<Vec<StepClip>>,
-    ) -> Result<Vec<DeviceSum>> {
+        mut shares: Vec<Vec<DeviceClip<B>>>,
+    ) -> Result<Vec<DeviceSum<B>>> {
         let replicas = self.take_replicas(model)?;
         let first = shares.remove(0);
         let main = self.main();
@@ -153,11 +204,11 @@ where
                 .zip(shares)
                 .map(|((replica, device), share)| {
                     scope.spawn(move || {
-                        device_sum(&replica, criterion, &share, device).map(|sum| (sum, replica))
+                        device_sum(&replica, criterion, share, device).map(|sum| (sum, replica))
                     })
                 })
                 .collect();
-            let first = device_sum(model, criterion, &first, main);
+            let first = device_sum(model, criterion, first, main);
             (first, handles.into_iter().map(join).collect::<Vec<_>>())
         });
         let mut sums = vec![first?];
@@ -181,14 +232,16 @@ where
                         TrainError::Device(format!("copying the network to a device: {e}"))
                     })?,
                 };
-                Ok(replica.load_record(model.clone().into_record()).fork(device))
+                Ok(replica
+                    .load_record(model.clone().into_record())
+                    .fork(device))
             })
             .collect()
     }
 
     /// Phase two: the devices average their sums; the first device's copy of the mean comes
     /// back.
-    fn all_reduce(&self, model: &OmniTrack<B>, sums: Vec<DeviceSum>) -> Result<GradientsParams> {
+    fn all_reduce(&self, model: &OmniTrack<B>, sums: Vec<DeviceSum<B>>) -> Result<GradientsParams> {
         let shapes = param_shapes(model);
         let shapes = &shapes;
         let mut sums = sums.into_iter();
@@ -226,11 +279,13 @@ impl<B: AutodiffBackend> Drop for Devices<B> {
     }
 }
 
-/// What one device trained: the sum of its clips' gradients and their statistics.
-struct DeviceSum {
+/// What one device trained: the sum of its clips' gradients, their statistics, and the
+/// feedback state its walks' clips left.
+struct DeviceSum<B: Backend> {
     grads: GradientsParams,
     stats: Vec<ClipStats>,
     finite: bool,
+    walks: Vec<(WalkPlace, FeedbackLoop<B>)>,
 }
 
 /// Trains `clips` on `device` one after the other and sums their gradients. A clip whose loss
@@ -238,32 +293,40 @@ struct DeviceSum {
 fn device_sum<B: AutodiffBackend + TrackerBackend>(
     model: &OmniTrack<B>,
     criterion: &CriterionConfig,
-    clips: &[StepClip],
+    clips: Vec<DeviceClip<B>>,
     device: &B::Device,
-) -> Result<DeviceSum> {
+) -> Result<DeviceSum<B>> {
     let mut sum = GradientsAccumulator::<OmniTrack<B>>::new();
     let mut stats = Vec::with_capacity(clips.len());
     let mut finite = true;
-    for StepClip { clip, seed } in clips {
-        let (loss, clip_stats) = clip_loss(model, criterion, clip, device, *seed)?;
+    let mut walks = Vec::new();
+    for DeviceClip { clip, memory } in clips {
+        let (loss, clip_stats, feedback) =
+            clip_loss(model, criterion, &clip.clip, device, clip.seed, memory)?;
         if clip_stats.loss.is_finite() {
             sum.accumulate(model, optim::gradients(model, loss.backward()));
         } else {
             finite = false;
         }
         stats.push(clip_stats);
+        if let Some(place) = clip.clip.walk {
+            walks.push((place, feedback));
+        }
     }
     Ok(DeviceSum {
         grads: sum.grads(),
         stats,
         finite,
+        walks,
     })
 }
 
 fn join<T>(handle: std::thread::ScopedJoinHandle<'_, Result<T>>) -> Result<T> {
-    handle
-        .join()
-        .unwrap_or_else(|_| Err(TrainError::Device("a training device's thread panicked".into())))
+    handle.join().unwrap_or_else(|_| {
+        Err(TrainError::Device(
+            "a training device's thread panicked".into(),
+        ))
+    })
 }
 
 /// Registers one collective peer per device, each on its own thread.
@@ -343,8 +406,9 @@ fn reduce_peer<B: AutodiffBackend>(
 fn reduce_counts<B: Backend>(peer: PeerId, had: Vec<f32>, device: &B::Device) -> Result<Vec<f32>> {
     let len = had.len();
     let local = Tensor::<B, 1>::from_data(TensorData::new(had, [len]), device);
-    let total = collective::all_reduce::<B>(peer, local.into_primitive().tensor(), ReduceOperation::Sum)
-        .map_err(collective_error)?;
+    let total =
+        collective::all_reduce::<B>(peer, local.into_primitive().tensor(), ReduceOperation::Sum)
+            .map_err(collective_error)?;
     let total = Tensor::<B, 1>::from_primitive(TensorPrimitive::Float(total));
     total
         .into_data()

@@ -5,8 +5,10 @@
 //! The loop across frames is [`FeedbackLoop`]'s, as in inference. Where the graph is cut:
 //! anchors carried to the next frame are detached (a box prior, as in the reference); the
 //! embeddings are not, so a frame's loss reaches the memory and the earlier frames of the clip
-//! through the FlexiTrack contents; the memory bank stores detached copies; nothing crosses a
-//! clip boundary (the loop starts again with each clip).
+//! through the FlexiTrack contents; the memory bank stores detached copies. Only the banks
+//! cross a clip boundary, when the clip continues the one before on a walk
+//! (`omnitrack_data::clip::WalkConfig`): truncated back-propagation with a long-term memory, so
+//! that the banks hold up to n_m real past observations when they are read, as at inference.
 
 use burn::prelude::*;
 use burn::tensor::backend::AutodiffBackend;
@@ -51,17 +53,24 @@ struct Carry<B: Backend> {
     carried: Carried<B>,
 }
 
-/// The mean loss over the frames of `clip` (with the graph for backward) and its statistics.
-/// `seed` fixes the clip's training noise (each frame draws from its own sub-streams).
+/// The mean loss over the frames of `clip` (with the graph for backward), its statistics, and
+/// the feedback loop's state after it. `seed` fixes the clip's training noise (each frame draws
+/// from its own sub-streams). `memory` is the state the clip before left, when this clip
+/// continues it on a walk: the tracklets' memory banks then hold their earlier observations
+/// (detached, as the bank stores them); `None` starts with empty banks.
 pub fn clip_loss<B: AutodiffBackend + TrackerBackend>(
     model: &OmniTrack<B>,
     criterion: &CriterionConfig,
     clip: &Clip,
     device: &B::Device,
     seed: u64,
-) -> Result<(Tensor<B, 1>, ClipStats)> {
-    let mut feedback = FeedbackLoop::<B>::default();
-    feedback.start();
+    memory: Option<FeedbackLoop<B>>,
+) -> Result<(Tensor<B, 1>, ClipStats, FeedbackLoop<B>)> {
+    let mut feedback = memory.unwrap_or_else(|| {
+        let mut fresh = FeedbackLoop::<B>::default();
+        fresh.start();
+        fresh
+    });
     let mut carry: Option<Carry<B>> = None;
     let mut total = Tensor::<B, 1>::zeros([1], device);
     let mut stats = ClipStats::default();
@@ -90,7 +99,7 @@ pub fn clip_loss<B: AutodiffBackend + TrackerBackend>(
     }
     let frames = clip.frames.len().max(1) as f64;
     stats.scale(1.0 / frames);
-    Ok((total / frames, stats))
+    Ok((total / frames, stats, feedback))
 }
 
 /// The frame's FlexiTrack instances from the objects the frame before carried, and their

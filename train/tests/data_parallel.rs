@@ -29,7 +29,10 @@ fn three_steps(dir: &Path, devices: usize, grad_accum: usize) -> (Vec<f32>, Vec<
 
 fn max_difference(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len());
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
 }
 
 #[test]
@@ -40,13 +43,22 @@ fn two_devices_take_the_steps_of_one_device_accumulating_two_clips() {
     let single = three_steps(&dir.path().join("single"), 1, 1);
     // BatchNorm's running statistics are not gradients: with two devices only the first
     // device's clip updates them (parallel.rs), so they are left out of the comparison.
-    assert!(parallel.0.len() < parallel.1.len(), "no statistics were left out");
+    assert!(
+        parallel.0.len() < parallel.1.len(),
+        "no statistics were left out"
+    );
     let difference = max_difference(&parallel.0, &accumulated.0);
-    assert!(difference <= 1e-5, "parameters differ by up to {difference}");
+    assert!(
+        difference <= 1e-5,
+        "parameters differ by up to {difference}"
+    );
     // Two clips per step is a different run from one: the comparison above can fail. (Three
     // AdamW steps at the warm-up's learning rate move a parameter by a few 1e-4 at most.)
     let apart = max_difference(&accumulated.0, &single.0);
-    assert!(apart > 1e-4, "one clip per step gave the same network ({apart})");
+    assert!(
+        apart > 1e-4,
+        "one clip per step gave the same network ({apart})"
+    );
 }
 
 #[test]

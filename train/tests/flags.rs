@@ -75,6 +75,16 @@ fn an_input_size_that_is_not_hxw_in_multiples_of_32_is_refused() {
 }
 
 #[test]
+fn a_zero_accumulation_or_devices_that_do_not_exist_are_refused() {
+    refused(&["--grad-accum", "0"], &["--grad-accum", "at least 1"]);
+    refused(&["--devices", "0"], &["--devices", "at least one device"]);
+    refused(&["--devices", "1,1"], &["listed twice"]);
+    // The CPU backend: one device, one training thread per core.
+    refused(&["--devices", "0,1"], &["the CPU backend has one device"]);
+    refused(&["--devices", "100000"], &["--devices 100000", "CPU core"]);
+}
+
+#[test]
 fn backbone_weights_of_another_depth_or_truncated_name_the_file_and_leave_no_run_folder() {
     let dir = tempfile::tempdir().unwrap();
     // The tiny preset is a ResNet-18: the ResNet-50 fixture differs at its first bottleneck.
@@ -185,6 +195,8 @@ fn every_ablation_and_scale_flag_is_explained_in_help() {
         "--input-size <HxW>",
         "--backbone-weights <FILE>",
         "--freeze-backbone-bn [<BOOL>]",
+        "--grad-accum <K>",
+        "--devices <N|LIST>",
     ] {
         assert!(help.contains(flag), "{flag} is not in --help:\n{help}");
     }

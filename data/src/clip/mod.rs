@@ -22,7 +22,7 @@ mod stream;
 mod transform;
 
 pub use loader::{ClipLoader, LoaderStats};
-pub use sampler::{ClipSampler, ClipSpec};
+pub use sampler::{ClipSampler, ClipSpec, WalkPlace};
 pub use stream::FrameStream;
 pub use transform::{
     Augmentation, ClipFrame, IMAGENET_MEAN, IMAGENET_STD, Plan, Target, extended_width,
@@ -106,6 +106,22 @@ pub struct ClipConfig {
     /// Leave out clips whose images cannot be decoded (counted in [`LoaderStats`]) instead of
     /// failing.
     pub skip_bad_frames: bool,
+    /// Clips that follow each other through a sequence, so that a tracker's memory can carry
+    /// from one clip to the next ([`WalkConfig`]); `None`: every clip is drawn on its own.
+    pub walks: Option<WalkConfig>,
+}
+
+/// Walks: clip `k` of the stream is part `k / walks` of walk `k % walks`. A walk plays
+/// episodes one after the other; an episode is `clips` consecutive clips, without gaps or
+/// skips, through one sequence, from a random start, forwards or backwards and with one
+/// augmentation throughout. With `walks` equal to the clips of an optimizer step, the clip at
+/// place i of a step continues the clip at place i of the step before.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WalkConfig {
+    /// Walks side by side.
+    pub walks: usize,
+    /// Clips per episode.
+    pub clips: usize,
 }
 
 impl ClipConfig {
@@ -125,6 +141,7 @@ impl ClipConfig {
             workers: 2,
             queue: 4,
             skip_bad_frames: false,
+            walks: None,
         }
     }
 
@@ -189,6 +206,8 @@ pub struct Clip {
     pub sequence_name: String,
     /// Whether the frames play backwards.
     pub reversed: bool,
+    /// Where the clip lies on its walk ([`WalkConfig`]); `None` for a clip drawn on its own.
+    pub walk: Option<WalkPlace>,
     /// The frames, in playing order.
     pub frames: Vec<ClipFrame>,
     /// Input height and width of every frame.
@@ -222,6 +241,7 @@ pub fn build_clip(sequences: &[Sequence], spec: &ClipSpec, config: &ClipConfig) 
         sequence: spec.sequence,
         sequence_name: sequence.name.clone(),
         reversed: spec.reversed,
+        walk: spec.walk,
         frames,
         height: config.input_height,
         width: config.input_width,

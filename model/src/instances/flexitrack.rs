@@ -88,9 +88,7 @@ impl FlexiTrackInstances {
             return anchors;
         }
         let half_wh = anchors.clone().narrow(1, 2, 2).repeat_dim(1, 2) * 0.5;
-        let unit = host_noise::<B, 2>(anchors.dims(), &anchors.device(), || {
-            rng.uniform(-1.0, 1.0)
-        });
+        let unit = host_noise::<B, 2>(anchors.dims(), &anchors.device(), || rng.uniform(-1.0, 1.0));
         let xyxy = (cxcywh_to_xyxy(anchors) + unit * half_wh * self.anchor_noise).clamp(0.0, 1.0);
         let cxcywh = xyxy_to_cxcywh(xyxy);
         let centre = cxcywh.clone().narrow(1, 0, 2);
@@ -121,11 +119,10 @@ mod tests {
     #[test]
     fn inference_passes_states_through() {
         let (content, anchors) = inputs();
-        let q = FlexiTrackInstancesConfig::new().init().forward(
-            content.clone(),
-            anchors.clone(),
-            None,
-        );
+        let q =
+            FlexiTrackInstancesConfig::new()
+                .init()
+                .forward(content.clone(), anchors.clone(), None);
         assert_eq!(q.content.dims(), [1, 3, 4]);
         q.content
             .squeeze::<2>()

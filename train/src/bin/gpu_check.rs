@@ -220,7 +220,7 @@ fn train<B: AutodiffBackend + TrackerBackend + DeviceMemory>(
         let clip = loader.next_clip().unwrap_or_else(|e| fail(&e.to_string()));
         sync::<B>(dev);
         let t0 = Instant::now();
-        let (loss, _) = clip_loss(&model, &config.criterion, &clip, dev, step as u64)
+        let (loss, _, _) = clip_loss(&model, &config.criterion, &clip, dev, step as u64, None)
             .unwrap_or_else(|e| fail(&e.to_string()));
         let grads = optim::gradients(&model, loss.backward());
         model = optim::apply(&config.optim, &mut optimizer, model, grads, 1e-4, 1e-4).0;

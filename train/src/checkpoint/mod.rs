@@ -171,7 +171,10 @@ fn read_state_and_hashes(path: &Path) -> Result<(TrainState, Option<RecordHashes
 
 /// Encodes `record` into `path`; returns the bytes written.
 fn write_record<B: AutodiffBackend, R: Record<B>>(path: &Path, record: R) -> Result<Vec<u8>> {
-    let error = |message| TrainError::Record { path: path.to_path_buf(), message };
+    let error = |message| TrainError::Record {
+        path: path.to_path_buf(),
+        message,
+    };
     let bytes = on_record_stack(|| Recorder::<B>::record(&Bytes::default(), record, ()))
         .map_err(error)?
         .map_err(|e| error(e.to_string()))?;
@@ -202,7 +205,10 @@ fn read_record<B: AutodiffBackend, R: Record<B>>(
     device: &B::Device,
 ) -> Result<R> {
     let bytes = read_record_file(dir, name, hashes)?;
-    let error = |message| TrainError::Record { path: dir.join(name), message };
+    let error = |message| TrainError::Record {
+        path: dir.join(name),
+        message,
+    };
     on_record_stack(|| Recorder::<B>::load(&Bytes::default(), bytes, device))
         .map_err(error)?
         .map_err(|e| error(load_error_message(&e)))

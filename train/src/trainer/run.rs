@@ -11,8 +11,8 @@ use super::{Progress, RunSummary, Stretch, Trainer};
 use crate::checkpoint;
 use crate::config::Budget;
 use crate::optim;
-use crate::schedule::fit_to_budget;
 use crate::parallel::{StepClip, StepGradients};
+use crate::schedule::fit_to_budget;
 use crate::step::ClipStats;
 use crate::{Result, TrainError};
 

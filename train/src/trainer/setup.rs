@@ -6,8 +6,8 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use burn::module::{Module, ModuleVisitor, Param};
-use burn::prelude::{Backend, Tensor};
 use burn::optim::Optimizer;
+use burn::prelude::{Backend, Tensor};
 use burn::tensor::backend::AutodiffBackend;
 use omnitrack_data::clip::ClipLoader;
 use omnitrack_model::backbone::TorchvisionLoad;

@@ -30,16 +30,16 @@ where
         let frames = self
             .data
             .calibration_frames(self.config.bn_calibration_frames, &clip)
-            .filter_map(
-                |f| match f.and_then(|f| image_tensor::<B>(&f, h, w, self.devices.main())) {
+            .filter_map(|f| {
+                match f.and_then(|f| image_tensor::<B>(&f, h, w, self.devices.main())) {
                     Ok(t) => Some(t),
                     Err(e) => {
                         unread += 1;
                         first.get_or_insert(e);
                         None
                     }
-                },
-            );
+                }
+            });
         let used = recalibrate(&mut self.model.backbone, frames);
         if let Some(e) = first {
             progress.note(&format!(
