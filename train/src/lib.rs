@@ -12,10 +12,12 @@ pub mod checkpoint;
 pub mod config;
 mod criterion;
 mod data;
+pub mod devices;
 mod log;
 mod loss;
 mod matcher;
 pub mod optim;
+mod parallel;
 mod plot;
 mod schedule;
 pub mod step;
@@ -86,6 +88,9 @@ pub enum TrainError {
     /// Inputs to the matcher or the loss have inconsistent shapes or out-of-range indices.
     #[error("invalid input: {0}")]
     InvalidInput(String),
+    /// A training device, or the collective operations between several, failed.
+    #[error("training device: {0}")]
+    Device(String),
     /// A flag given to a resumed run would change the network it was trained with.
     #[error("{0} would change the network this run was trained with; resume without it")]
     ChangesNetwork(&'static str),

@@ -22,6 +22,7 @@ mod stream;
 mod transform;
 
 pub use loader::{ClipLoader, LoaderStats};
+pub use sampler::WalkPlace;
 pub(crate) use sampler::{ClipSampler, ClipSpec};
 pub use stream::FrameStream;
 pub use transform::{Augmentation, ClipFrame, Plan, Target, extended_width};
@@ -104,6 +105,22 @@ pub struct ClipConfig {
     /// Leave out clips whose images cannot be decoded (counted in [`LoaderStats`]) instead of
     /// failing.
     pub skip_bad_frames: bool,
+    /// Clips that follow each other through a sequence, so that a tracker's memory can carry
+    /// from one clip to the next ([`WalkConfig`]); `None`: every clip is drawn on its own.
+    pub walks: Option<WalkConfig>,
+}
+
+/// Walks: clip `k` of the stream is part `k / walks` of walk `k % walks`. A walk plays
+/// episodes one after the other; an episode is `clips` consecutive clips, without gaps or
+/// skips, through one sequence, from a random start, forwards or backwards and with one
+/// augmentation throughout. With `walks` equal to the clips of an optimizer step, the clip at
+/// place i of a step continues the clip at place i of the step before.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WalkConfig {
+    /// Walks side by side.
+    pub walks: usize,
+    /// Clips per episode.
+    pub clips: usize,
 }
 
 impl ClipConfig {
@@ -123,6 +140,7 @@ impl ClipConfig {
             workers: 2,
             queue: 4,
             skip_bad_frames: false,
+            walks: None,
         }
     }
 
@@ -187,6 +205,8 @@ pub struct Clip {
     pub sequence_name: String,
     /// Whether the frames play backwards.
     pub reversed: bool,
+    /// Where the clip lies on its walk ([`WalkConfig`]); `None` for a clip drawn on its own.
+    pub walk: Option<WalkPlace>,
     /// The frames, in playing order.
     pub frames: Vec<ClipFrame>,
     /// Input height and width of every frame.
@@ -224,6 +244,7 @@ pub(crate) fn build_clip(
         sequence: spec.sequence,
         sequence_name: sequence.name.clone(),
         reversed: spec.reversed,
+        walk: spec.walk,
         frames,
         height: config.input_height,
         width: config.input_width,

@@ -22,6 +22,7 @@ pub(crate) mod denoising;
 pub(crate) mod flexitrack;
 pub(crate) mod layout;
 pub(crate) mod learnable;
+mod noise;
 pub(crate) mod query_selection;
 
 pub(crate) use denoising::{DenoisingConfig, DenoisingInstances, DenoisingQueries};
