@@ -26,7 +26,8 @@
 //! continues its walk's clip of the step before starts from the memory banks that clip left
 //! ([`crate::step::clip_loss`]). Walk `i` is trained by device `i mod N` at every step, so its
 //! banks stay on that device; a walk whose clip lands elsewhere (after a clip left out as
-//! unreadable shifted the stream) starts with empty banks.
+//! unreadable shifted the stream) starts with empty banks. Checkpoints do not hold the banks,
+//! so every checkpoint empties them, and a resumed run trains exactly like one that went on.
 //!
 //! A parameter that a clip's graph does not reach (the FlexiTrack projections in a clip with
 //! no carried object) has no gradient, and the all-reduce needs the same parameters on every
@@ -175,6 +176,11 @@ where
         let place = clip.walk?;
         let state = self.walks.get_mut(place.walk)?.take()?;
         (place.follows(&state.place) && state.device == device).then_some(state.feedback)
+    }
+
+    /// Empties every walk's memory banks (at a checkpoint, which does not hold them).
+    pub(crate) fn forget_walks(&mut self) {
+        self.walks.clear();
     }
 
     fn keep_walk(&mut self, state: WalkState<B>) {

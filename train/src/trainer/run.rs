@@ -217,17 +217,18 @@ where
         self.seconds_before + self.started.elapsed().as_secs_f64()
     }
 
+    /// Writes the checkpoint. The walks' memory banks are not part of it, so they are emptied
+    /// here too: a run resumed from this checkpoint then trains exactly like one that went on.
     fn save(&mut self) -> Result<()> {
         self.state.seconds = self.elapsed();
         checkpoint::save::<B, _, _>(&self.run_dir, &self.model, &self.optim, &self.state)?;
+        self.devices.forget_walks();
         Ok(())
     }
 }
 
-/// The backend seed of a step: a pure function of the run seed and the step, so a resumed run
-/// draws the same noise.
 /// The seed of the `index`-th clip of `step`: fixed by the run's seed and the clip's place in
-/// the step, whichever device trains it.
+/// the step, whichever device trains it, so a resumed run draws the same noise.
 fn clip_seed(seed: u64, step: u64, index: usize) -> u64 {
     mix64(mix64(seed ^ step.wrapping_mul(0x9E37_79B9_7F4A_7C15)) ^ index as u64)
 }
