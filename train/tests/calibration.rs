@@ -5,7 +5,7 @@ mod common;
 
 use std::path::Path;
 
-use common::{B, Notes, on_disk, synthetic_on_disk, tiny_config, trained};
+use common::{B, Notes, max_difference, on_disk, synthetic_on_disk, tiny_config, trained};
 use omnitrack_model::OmniTrack;
 use omnitrack_model::ResNet;
 use omnitrack_model::recalibrate;
@@ -40,14 +40,6 @@ fn recalibrated(mut model: OmniTrack<B>, config: &TrainConfig, dir: &Path) -> Ve
         .map(|f| image_tensor::<B>(&f.unwrap(), h, w, &Default::default()).unwrap());
     assert_eq!(recalibrate(&mut model.backbone, frames), FRAMES);
     statistics(&mut model.backbone)
-}
-
-fn max_difference(a: &[f32], b: &[f32]) -> f32 {
-    assert_eq!(a.len(), b.len());
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f32::max)
 }
 
 #[test]

@@ -5,7 +5,7 @@ mod common;
 
 use std::path::Path;
 
-use common::{B, Silent, flatten, flatten_trainable, load_network, tiny_config};
+use common::{B, Silent, flatten, flatten_trainable, load_network, max_difference, tiny_config};
 use omnitrack_train::config::TrainConfig;
 use omnitrack_train::trainer::Trainer;
 
@@ -25,14 +25,6 @@ fn three_steps(dir: &Path, devices: usize, grad_accum: usize) -> (Vec<f32>, Vec<
         .unwrap();
     let network = load_network(&config, dir);
     (flatten_trainable(&network), flatten(&network))
-}
-
-fn max_difference(a: &[f32], b: &[f32]) -> f32 {
-    assert_eq!(a.len(), b.len());
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f32::max)
 }
 
 #[test]

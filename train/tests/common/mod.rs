@@ -135,3 +135,12 @@ pub fn flatten<M: Module<B>>(module: &M) -> Vec<f32> {
 pub fn flatten_trainable<M: Module<B>>(module: &M) -> Vec<f32> {
     flattened(module, true)
 }
+
+/// The largest absolute difference between two equally long vectors.
+pub fn max_difference(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
