@@ -10,7 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use omnitrack_data::dataset::split::{detect_format, read_sequence, select_sequences};
 use omnitrack_data::dataset::{Format, Loaded, ReadOptions};
 use omnitrack_data::synth::{
-    DEFAULT_SEED, DEFAULT_TRAIN_SEQUENCES, SynthConfig, SynthSequence, SynthSplit,
+    DEFAULT_SEED, DEFAULT_TRAIN_SEQUENCES, StyleChoice, SynthConfig, SynthSequence, SynthSplit,
 };
 use omnitrack_data::write_preview;
 
@@ -99,9 +99,16 @@ struct SynthArgs {
     /// Base seed; train and test sequences of one base seed never share a seed.
     #[arg(long, default_value_t = DEFAULT_SEED)]
     seed: u64,
-    /// Which split's sequences to make.
+    /// Which split's sequences to make: train and test share their families of surroundings
+    /// and body models; heldout uses families that neither uses (corridor and wall
+    /// surroundings, the bulky body).
     #[arg(long, value_enum, default_value_t = Split::Train)]
     split: Split,
+    /// World family: random (drawn per sequence from the split's families), one surroundings
+    /// family (field, street, campus, corridor, wall; people and camera still vary), or classic
+    /// (the generator's first, fixed world, as earlier releases drew it).
+    #[arg(long, default_value = "random")]
+    style: StyleChoice,
     /// Mean number of people in view at once.
     #[arg(long, default_value_t = SynthConfig::default().crowd)]
     crowd: f64,
@@ -120,6 +127,7 @@ struct SynthArgs {
 enum Split {
     Train,
     Test,
+    Heldout,
 }
 
 fn main() -> ExitCode {
@@ -253,6 +261,7 @@ fn synth(args: &SynthArgs) -> Result<()> {
         frame_rate: args.fps,
         crowd: args.crowd,
         motion_scale: args.motion,
+        style: args.style,
         ..SynthConfig::default()
     };
     config
@@ -261,6 +270,7 @@ fn synth(args: &SynthArgs) -> Result<()> {
     let split = match args.split {
         Split::Train => SynthSplit::Train,
         Split::Test => SynthSplit::Test,
+        Split::Heldout => SynthSplit::Heldout,
     };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
@@ -269,6 +279,7 @@ fn synth(args: &SynthArgs) -> Result<()> {
     for i in 0..args.sequences {
         let sequence = SynthSequence::for_split(&config, args.seed, split, i)?;
         bar.set_message(sequence.name().to_string());
+        bar.suspend(|| eprintln!("{}: {}", sequence.name(), sequence.scenery().name()));
         // Frames finish on several threads; counting them one by one keeps the bar monotonic.
         sequence.write_mot(&args.out.join(sequence.name()), &|_| bar.inc(1))?;
         if args.preview {

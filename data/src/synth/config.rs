@@ -2,6 +2,7 @@
 
 use std::fmt;
 
+use super::style::StyleChoice;
 use crate::rng::mix64;
 
 /// Base seed of the default synthetic data set.
@@ -31,6 +32,8 @@ pub struct SynthConfig {
     pub camera_height: f64,
     /// Scale of the camera's yaw, pitch, roll and bobbing (0 = still camera).
     pub motion_scale: f64,
+    /// The world family of each sequence (random per sequence by default).
+    pub style: StyleChoice,
 }
 
 impl Default for SynthConfig {
@@ -45,6 +48,7 @@ impl Default for SynthConfig {
             max_distance: 7.5,
             camera_height: 0.7,
             motion_scale: 1.0,
+            style: StyleChoice::Random,
         }
     }
 }
@@ -110,8 +114,11 @@ impl SynthConfig {
 pub enum SynthSplit {
     /// Training sequences.
     Train,
-    /// Held-out test sequences.
+    /// Test sequences: new seeds, the training sequences' families.
     Test,
+    /// Sequences of families (surroundings and body models) that no training or test sequence
+    /// uses.
+    Heldout,
 }
 
 impl fmt::Display for SynthSplit {
@@ -119,16 +126,21 @@ impl fmt::Display for SynthSplit {
         f.write_str(match self {
             Self::Train => "train",
             Self::Test => "test",
+            Self::Heldout => "heldout",
         })
     }
 }
 
 /// The seed of sequence `index` of `split`. For one `base`, distinct `(split, index)` give
-/// distinct seeds: the inner value differs in bit 63 between splits and in the low 32 bits
+/// distinct seeds: the inner value differs in bits 62–63 between splits and in the low 32 bits
 /// within one, and [`mix64`] is a bijection.
 pub fn sequence_seed(base: u64, split: SynthSplit, index: u32) -> u64 {
-    let split_bit = u64::from(split == SynthSplit::Test) << 63;
-    mix64(mix64(base) ^ split_bit ^ u64::from(index))
+    let split_bits = match split {
+        SynthSplit::Train => 0,
+        SynthSplit::Test => 1 << 63,
+        SynthSplit::Heldout => 1 << 62,
+    };
+    mix64(mix64(base) ^ split_bits ^ u64::from(index))
 }
 
 /// The folder name of sequence `index` of `split`.
@@ -155,7 +167,7 @@ mod tests {
     #[test]
     fn seeds_are_disjoint_across_splits() {
         let mut seen = HashSet::new();
-        for split in [SynthSplit::Train, SynthSplit::Test] {
+        for split in [SynthSplit::Train, SynthSplit::Test, SynthSplit::Heldout] {
             for i in 0..1000 {
                 assert!(seen.insert(sequence_seed(DEFAULT_SEED, split, i)));
             }

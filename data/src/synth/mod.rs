@@ -25,11 +25,13 @@
 //! [`DEFAULT_TEST_SEQUENCES`] test sequences, named `synth-train-0000`…, `synth-test-0000`….
 
 mod backdrop;
+mod body;
 mod config;
 mod noise;
 mod render;
 mod scene;
 mod sequence;
+mod style;
 mod write;
 
 pub use config::{
@@ -37,3 +39,4 @@ pub use config::{
     sequence_seed,
 };
 pub use sequence::{SynthSequence, synth_split};
+pub use style::{Body, Scenery, StyleChoice};

@@ -1,19 +1,26 @@
 //! Rendering one synthetic frame: the equirectangular projection of the backdrop and of the
 //! figures, and the ground-truth boxes and visibilities that come out of the same pass.
 //!
-//! Pixels are square in angle: column x looks at azimuth `((x + ½)/W − ½)·2π` (the centre column
-//! faces forward, as in JRDB) and row y at elevation `(H/2 − y − ½)·2π/W`. Camera pitch and roll
-//! tilt the sphere; for the small angles involved the elevation seen at azimuth λ is shifted by
+//! Columns are square in angle: column x looks at azimuth `((x + ½)/W − ½)·2π` (the centre
+//! column faces forward, as in JRDB). Rows follow the camera's [`Projection`]: in an
+//! equirectangular image row y looks at elevation `(H/2 − y − ½)·2π/W`; an annular lens's
+//! profile bends that to `2·atan(u/2)` of the same `u`. Camera pitch and roll tilt the sphere;
+//! for the small angles involved the elevation seen at azimuth λ is shifted by
 //! `pitch·cos λ + roll·sin λ`.
+//!
+//! After drawing, the varied worlds develop the frame as a camera would: exposure and white
+//! balance, vignetting and read noise (the classic world skips this, as it always did).
 
 use std::f64::consts::TAU;
 
 use image::RgbImage;
 
 use super::backdrop::{Backdrop, mix};
-use super::scene::{Figure, Pattern, Pose, Scene};
+use super::body::parts;
+use super::scene::{Figure, Pose, Scene};
+use super::style::{Projection, WorldStyle};
 use crate::geometry::BBox;
-use crate::rng::mix64;
+use crate::rng::{Rng, mix64};
 use crate::sequence::Annotation;
 
 /// Image size and the angular size of a pixel.
@@ -23,6 +30,8 @@ pub(crate) struct Camera {
     pub height: u32,
     /// Figures fade into the haze towards this distance.
     pub max_distance: f64,
+    /// Elevation-to-row profile.
+    pub projection: Projection,
 }
 
 impl Camera {
@@ -32,12 +41,20 @@ impl Camera {
 
     /// Elevation (camera frame) of the centre of row `y`.
     fn row_elevation(&self, y: u32) -> f64 {
-        (0.5 * f64::from(self.height) - f64::from(y) - 0.5) / self.px_per_rad()
+        let u = (0.5 * f64::from(self.height) - f64::from(y) - 0.5) / self.px_per_rad();
+        match self.projection {
+            Projection::Equirectangular => u,
+            Projection::Annular => 2.0 * (0.5 * u).atan(),
+        }
     }
 
     /// Continuous row of camera-frame elevation `elev`.
     fn row_of(&self, elev: f64) -> f64 {
-        0.5 * f64::from(self.height) - elev * self.px_per_rad()
+        let u = match self.projection {
+            Projection::Equirectangular => elev,
+            Projection::Annular => 2.0 * (0.5 * elev).tan(),
+        };
+        0.5 * f64::from(self.height) - u * self.px_per_rad()
     }
 }
 
@@ -54,40 +71,48 @@ struct View<'a> {
     half_stride: f64,
 }
 
-/// A horizontal run of one body part on one row: lateral offset and half-width in metres.
-#[derive(Clone, Copy)]
-struct Part {
-    offset: f64,
-    half_width: f64,
-    colour: [f64; 3],
-}
-
 /// Pixel owner map and per-figure pixel counts, for occlusion.
 struct Coverage {
     owner: Vec<u16>,
     painted: Vec<u32>,
 }
 
+/// One sequence's world, ready to render.
+pub(crate) struct World<'a> {
+    pub scene: &'a Scene,
+    pub backdrop: &'a Backdrop,
+    pub style: &'a WorldStyle,
+    pub camera: Camera,
+}
+
 /// Renders frame time `t` into `image` (when given) and returns its annotations, sorted by id.
 /// `frame_seed` varies the sensor noise from frame to frame.
 pub(crate) fn render(
-    scene: &Scene,
-    backdrop: &Backdrop,
-    camera: Camera,
+    world: &World,
     t: f64,
     frame_seed: u64,
     mut image: Option<&mut RgbImage>,
 ) -> Vec<Annotation> {
+    let World {
+        scene,
+        backdrop,
+        style,
+        camera,
+    } = *world;
     let pose = scene.ego.pose(t);
-    if let Some(img) = image.as_deref_mut() {
-        draw_backdrop(img, backdrop, camera, pose, frame_seed);
-    }
     let mut views = visible_figures(scene, pose, t);
     // The owner map holds u16 indices; keep the nearest figures should there ever be more.
     views.sort_by(|a, b| a.distance.total_cmp(&b.distance));
     views.truncate(usize::from(u16::MAX) - 1);
     // Painter's order: far to near, so nearer figures cover farther ones.
     views.reverse();
+    if let Some(img) = image.as_deref_mut() {
+        let noise = style.sensor.noise / 3.5;
+        draw_backdrop(img, backdrop, camera, pose, (frame_seed, noise));
+        if style.light.shadow > 0.0 {
+            draw_shadows(img, &views, camera, pose, style.light.shadow);
+        }
+    }
     let pixels = camera.width as usize * camera.height as usize;
     let mut cover = Coverage {
         owner: vec![0; pixels],
@@ -104,6 +129,11 @@ pub(crate) fn render(
             &mut cover,
             image.as_deref_mut(),
         ));
+    }
+    if let Some(img) = image
+        && !style.classic
+    {
+        develop(img, style, frame_seed);
     }
     annotations(&views, &boxes, &cover, camera)
 }
@@ -131,12 +161,14 @@ fn visible_figures(scene: &Scene, pose: Pose, t: f64) -> Vec<View<'_>> {
         .collect()
 }
 
+/// Draws the surroundings with per-pixel noise from `frame_seed`, scaled by `noise` (1: the
+/// classic world's ±3.5).
 fn draw_backdrop(
     img: &mut RgbImage,
     backdrop: &Backdrop,
     camera: Camera,
     pose: Pose,
-    frame_seed: u64,
+    (frame_seed, noise_scale): (u64, f64),
 ) {
     let w = camera.width as usize;
     // Per column: world azimuth, its cosine and sine, the tilt offset, and the light.
@@ -159,7 +191,8 @@ fn draw_backdrop(
         for (x, px) in row.chunks_exact_mut(3).enumerate() {
             let (world, cs, tilt, light) = columns[x];
             let c = backdrop.colour(world, cs, elev + tilt, pose.cam_height);
-            let noise = (mix64(frame_seed ^ ((y * w + x) as u64)) & 7) as f64 - 3.5;
+            let noise =
+                ((mix64(frame_seed ^ ((y * w + x) as u64)) & 7) as f64 - 3.5) * noise_scale;
             for ch in 0..3 {
                 px[ch] = (c[ch] * light[ch] + noise).clamp(0.0, 255.0) as u8;
             }
@@ -194,7 +227,8 @@ fn draw_figure(
         if !(0.0..=f.height).contains(&z) {
             continue;
         }
-        for part in parts(view, z).into_iter().flatten() {
+        let swing = view.half_stride * view.across * view.phase.sin();
+        for part in parts(f, swing, z).into_iter().flatten() {
             let xl = centre + (part.offset - part.half_width).atan2(d) * camera.px_per_rad();
             let xr = centre + (part.offset + part.half_width).atan2(d) * camera.px_per_rad();
             left = left.min(xl);
@@ -217,7 +251,17 @@ fn draw_figure(
                     let across = ((c as f64 + 0.5 - 0.5 * (xl + xr)) / (0.5 * (xr - xl)).max(0.5))
                         .clamp(-1.0, 1.0);
                     let shade = 0.72 + 0.28 * (1.0 - across * across);
-                    let lit = [0, 1, 2].map(|i| part.colour[i] * light[i] * shade);
+                    let colour = match part.checks {
+                        Some((alt, band)) => {
+                            let lateral = ((c as f64 + 0.5 - centre) / camera.px_per_rad()).tan()
+                                * d
+                                - part.offset;
+                            let odd = (lateral / 0.08).floor() as i64 % 2 != 0;
+                            if odd == band { alt } else { part.colour }
+                        }
+                        None => part.colour,
+                    };
+                    let lit = [0, 1, 2].map(|i| colour[i] * light[i] * shade);
                     let rgb = mix(lit, backdrop.horizon, fog);
                     img.put_pixel(
                         x as u32,
@@ -231,69 +275,54 @@ fn draw_figure(
     (left < right).then_some((left, right, top, bottom))
 }
 
-/// The body parts crossing height `z` (metres): up to three runs (two legs, or torso and two
-/// arms, or neck, or head).
-fn parts(view: &View, z: f64) -> [Option<Part>; 3] {
-    let f = view.figure;
-    let look = &f.look;
-    let n = z / f.height;
-    let scale = f.height / 1.75;
-    let swing = view.half_stride * view.across * view.phase.sin();
-    let part = |offset, half_width, colour| {
-        Some(Part {
-            offset,
-            half_width,
-            colour,
-        })
-    };
-    if n < 0.47 {
-        let lift = 1.0 - n / 0.47;
-        let colour = if n < 0.035 {
-            [35.0, 30.0, 30.0]
-        } else {
-            look.pants
-        };
-        let half_width = scale * (0.05 + 0.025 * n / 0.47);
-        let leg = |side: f64| {
-            part(
-                side * 0.085 * scale + side * swing * lift,
-                half_width,
-                colour,
-            )
-        };
-        return [leg(1.0), leg(-1.0), None];
-    }
-    if n < 0.82 {
-        let shirt = match look.pattern {
-            Pattern::Stripes if (z / 0.07).floor() as i64 % 2 == 0 => look.shirt2,
-            Pattern::TwoTone if n > 0.66 => look.shirt2,
-            _ => look.shirt,
-        };
-        let torso = part(0.0, f.shoulder * (0.78 + 0.22 * (n - 0.47) / 0.35), shirt);
-        if n < 0.5 {
-            return [torso, None, None];
+/// Darkens the ground under each figure's feet: an ellipse as wide as the shoulders' reach.
+fn draw_shadows(img: &mut RgbImage, views: &[View], camera: Camera, pose: Pose, strength: f64) {
+    let w = i64::from(camera.width);
+    for view in views {
+        let d = view.distance;
+        let tilt = pose.pitch * view.azimuth.cos() + pose.roll * view.azimuth.sin();
+        let foot = camera.row_of((-pose.cam_height / d).atan() - tilt);
+        let centre = (view.azimuth + TAU / 2.0) * camera.px_per_rad();
+        let half_w = (2.2 * view.figure.shoulder / d) * camera.px_per_rad();
+        // The ground is seen at a slant: the ellipse is flatter the farther it lies.
+        let half_h = (half_w * pose.cam_height / d).max(0.75);
+        let rows = (foot - half_h).floor().max(0.0) as u32..(foot + half_h).ceil().max(0.0) as u32;
+        for y in rows.filter(|&y| y < camera.height) {
+            let dy = (f64::from(y) + 0.5 - foot) / half_h;
+            for c in (centre - half_w).floor() as i64..=(centre + half_w).ceil() as i64 {
+                let dx = (c as f64 + 0.5 - centre) / half_w;
+                let r2 = dx * dx + dy * dy;
+                if r2 < 1.0 {
+                    let px = img.get_pixel_mut(c.rem_euclid(w) as u32, y);
+                    let k = 1.0 - strength * (1.0 - r2);
+                    px.0 = px.0.map(|v| (f64::from(v) * k) as u8);
+                }
+            }
         }
-        let sleeve = if n < 0.55 { look.skin } else { shirt };
-        // Arms swing opposite to the legs.
-        let arm = |side: f64| {
-            part(
-                side * (f.shoulder + 0.035 * scale) - side * 0.6 * swing * (0.82 - n) / 0.32,
-                0.035 * scale,
-                sleeve,
-            )
-        };
-        return [torso, arm(1.0), arm(-1.0)];
     }
-    if n < 0.85 {
-        return [part(0.0, 0.045 * scale, look.skin), None, None];
+}
+
+/// The camera's development of a varied world's frame: exposure and white balance, darkening
+/// towards the top and bottom rows, and Gaussian read noise drawn from `frame_seed`.
+fn develop(img: &mut RgbImage, style: &WorldStyle, frame_seed: u64) {
+    let (gain, sensor) = (style.light.gain, style.sensor);
+    let h = f64::from(img.height().max(1));
+    let mut rng = Rng::new(frame_seed ^ 0x5EED);
+    let width = img.width() as usize * 3;
+    for (y, row) in img.as_mut().chunks_exact_mut(width).enumerate() {
+        let v = (y as f64 + 0.5) / h * 2.0 - 1.0;
+        let fall = 1.0 - sensor.vignetting * v * v;
+        for px in row.chunks_exact_mut(3) {
+            for (ch, value) in px.iter_mut().enumerate() {
+                let noise = if sensor.read_noise > 0.0 {
+                    rng.normal(0.0, sensor.read_noise)
+                } else {
+                    0.0
+                };
+                *value = (f64::from(*value) * gain[ch] * fall + noise).clamp(0.0, 255.0) as u8;
+            }
+        }
     }
-    let (centre, radius) = (0.925 * f.height, 0.075 * f.height);
-    let half_width = (radius * radius - (z - centre).powi(2))
-        .max(0.0)
-        .sqrt()
-        .max(0.02 * scale);
-    let colour = if n > 0.95 { look.hair } else { look.skin };
-    [part(0.0, half_width, colour), None, None]
 }
 
 /// Boxes (left edge wrapped into `[0, W)`, clipped vertically) and visible fractions.

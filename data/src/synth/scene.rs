@@ -7,6 +7,7 @@
 use std::f64::consts::{PI, TAU};
 
 use super::SynthConfig;
+use super::style::{Body, CameraStyle, Population, WorldStyle};
 use crate::rng::Rng;
 
 /// How a figure's shirt is patterned.
@@ -15,6 +16,17 @@ pub(crate) enum Pattern {
     Plain,
     Stripes,
     TwoTone,
+    /// A check pattern of the two shirt colours.
+    Checks,
+}
+
+/// Something a person carries, drawn beside or in front of the body.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Carry {
+    /// A bag hanging at the hip on one side (`side` ±1).
+    Bag { side: f64, colour: [f64; 3] },
+    /// A box held in front of the chest.
+    Box { colour: [f64; 3] },
 }
 
 /// Colours and pattern of a figure.
@@ -51,6 +63,9 @@ pub(crate) struct Figure {
     step_freq: f64,
     step_phase: f64,
     pub look: Look,
+    /// Body model and what the figure carries.
+    pub body: Body,
+    pub carry: Option<Carry>,
 }
 
 impl Figure {
@@ -125,13 +140,15 @@ pub(crate) struct Ego {
     pitch_amp: f64,
     roll_amp: f64,
     bob_amp: f64,
+    /// Static tilt of the mount, added to the motion's pitch and roll.
+    tilt: (f64, f64),
     slow_freq: f64,
     burst_freq: f64,
     phase: f64,
 }
 
 impl Ego {
-    fn sample(rng: &mut Rng, config: &SynthConfig) -> Self {
+    fn sample(rng: &mut Rng, config: &SynthConfig, camera: &CameraStyle) -> Self {
         let deg = PI / 180.0;
         let m = config.motion_scale;
         let platform = if rng.chance(0.5) {
@@ -164,11 +181,12 @@ impl Ego {
             yaw0: rng.uniform(0.0, TAU),
             yaw_drift: rng.uniform(-0.25, 0.25) * m,
             yaw_waves,
-            cam_height: config.camera_height,
+            cam_height: camera.height,
             gait_freq: rng.uniform(1.6, 2.6),
             pitch_amp: pitch_amp * m,
             roll_amp: roll_amp * m,
             bob_amp: bob_amp * m,
+            tilt: (camera.pitch, camera.roll),
             slow_freq: rng.uniform(0.1, 0.4),
             burst_freq: rng.uniform(0.05, 0.15),
             phase: rng.uniform(0.0, TAU),
@@ -207,8 +225,8 @@ impl Ego {
         };
         Pose {
             yaw,
-            pitch,
-            roll,
+            pitch: pitch + self.tilt.0,
+            roll: roll + self.tilt.1,
             cam_height: self.cam_height + bob,
         }
     }
@@ -222,33 +240,140 @@ pub(crate) struct Scene {
 }
 
 impl Scene {
-    /// Draws a world from `rng` for a sequence of `config.frames` frames.
-    pub(super) fn sample(rng: &mut Rng, config: &SynthConfig) -> Self {
-        let ego = Ego::sample(&mut rng.fork(1), config);
+    /// Draws a world of `style` from `rng` for a sequence of `config.frames` frames.
+    pub(super) fn sample(rng: &mut Rng, config: &SynthConfig, style: &WorldStyle) -> Self {
+        let ego = Ego::sample(&mut rng.fork(1), config, &style.camera);
         let duration = config.frames as f64 / config.frame_rate;
+        let people = &style.people;
         // Mean time a figure spends in the ring, to keep about `crowd` of them present at once.
-        let mean_stay = 1.6 * config.max_distance / 1.25;
-        let count = (config.crowd * (duration + mean_stay) / mean_stay).round() as usize;
+        let mean_stay = 1.6 * people.max_distance / 1.25;
+        let count = (people.crowd * (duration + mean_stay) / mean_stay).round() as usize;
         let mut figure_rng = rng.fork(2);
-        let mut figures: Vec<Figure> = (0..count)
-            .map(|_| sample_figure(&mut figure_rng, config, duration))
-            .collect();
-        figures.sort_by(|a, b| a.t_enter.total_cmp(&b.t_enter));
-        for (i, f) in figures.iter_mut().enumerate() {
-            f.id = i as u64 + 1;
+        // The classic world draws nothing from this stream, so its figures stay as they were.
+        let mut extra_rng = rng.fork(3);
+        let mut figures = Vec::with_capacity(count);
+        for person in 0..count {
+            let mut f = sample_figure(&mut figure_rng, people, duration);
+            f.id = person as u64;
+            if !style.classic {
+                vary_figure(&mut f, &mut extra_rng, people, duration, &mut figures);
+            }
+            figures.push(f);
         }
+        figures.sort_by(|a, b| a.t_enter.total_cmp(&b.t_enter));
+        number_in_order_of_entry(&mut figures);
         Self { figures, ego }
     }
 }
 
+/// Identities 1, 2, … in order of first entry; a figure that re-enters keeps its identity.
+fn number_in_order_of_entry(figures: &mut [Figure]) {
+    let mut ids = std::collections::HashMap::new();
+    for f in figures {
+        let next = ids.len() as u64 + 1;
+        f.id = *ids.entry(f.id).or_insert(next);
+    }
+}
+
+/// The varied worlds' additions to a figure: its body model, a carried object, a check
+/// pattern, and whether it stands still; companions and a later re-entry go to `more` (a
+/// companion under a new person number, a re-entry under the figure's own).
+fn vary_figure(
+    f: &mut Figure,
+    rng: &mut Rng,
+    people: &Population,
+    duration: f64,
+    more: &mut Vec<Figure>,
+) {
+    dress(f, rng, people);
+    if rng.chance(people.standing) {
+        stand_still(f, rng);
+        return;
+    }
+    if rng.chance(people.group) {
+        let mut companion = companion_of(f, rng);
+        dress(&mut companion, rng, people);
+        // Person numbers above every drawn one; renumbered by entry afterwards.
+        companion.id = u64::MAX - more.len() as u64;
+        more.push(companion);
+    }
+    if rng.chance(people.reentry) {
+        let mut back = sample_figure(rng, people, duration);
+        let gap = rng.uniform(1.0, 4.0);
+        let stay = back.t_exit - back.t_enter;
+        back.t_enter = f.t_exit + gap;
+        back.t_exit = back.t_enter + stay;
+        back.id = f.id;
+        back.look = f.look;
+        back.body = f.body;
+        back.carry = f.carry;
+        back.height = f.height;
+        back.shoulder = f.shoulder;
+        if back.t_enter < duration {
+            more.push(back);
+        }
+    }
+}
+
+/// Body model, carried object and shirt pattern of the varied worlds.
+fn dress(f: &mut Figure, rng: &mut Rng, people: &Population) {
+    f.body = people.bodies[rng.below(people.bodies.len())];
+    if rng.chance(0.25) {
+        f.look.pattern = Pattern::Checks;
+    }
+    let colour = [
+        rng.uniform(20.0, 200.0),
+        rng.uniform(20.0, 200.0),
+        rng.uniform(20.0, 200.0),
+    ];
+    f.carry = rng.chance(people.carry).then(|| {
+        if rng.chance(0.6) {
+            Carry::Bag {
+                side: rng.sign(),
+                colour,
+            }
+        } else {
+            Carry::Box { colour }
+        }
+    });
+}
+
+/// Makes `f` stand at one point of its path through the whole sequence.
+fn stand_still(f: &mut Figure, rng: &mut Rng) {
+    let walk = f.t_exit - f.t_enter - f.pause_len;
+    f.pause_at = rng.uniform(0.2, 0.8) * walk;
+    f.pause_len = 1e6;
+    f.t_enter = -f.pause_at - rng.uniform(0.0, 2.0);
+    f.t_exit = f.t_enter + walk + f.pause_len;
+    f.sway.0 *= 0.2;
+}
+
+/// A person walking beside `f`: the same path shifted sideways by half a metre or more.
+fn companion_of(f: &Figure, rng: &mut Rng) -> Figure {
+    let side = rng.sign() * rng.uniform(0.5, 0.9);
+    let ahead = rng.uniform(-0.4, 0.4);
+    let [ux, uy] = f.heading;
+    let mut c = f.clone();
+    c.origin = [
+        f.origin[0] - side * uy + ahead * ux,
+        f.origin[1] + side * ux + ahead * uy,
+    ];
+    c.height = rng.uniform(1.5, 1.92);
+    c.shoulder = c.height * rng.uniform(0.115, 0.15);
+    c.step_phase = rng.uniform(0.0, TAU);
+    c.sway.2 = rng.uniform(0.0, TAU);
+    c.look = sample_look(rng);
+    c
+}
+
 /// A figure whose walk overlaps `[0, duration]`.
-fn sample_figure(rng: &mut Rng, config: &SynthConfig, duration: f64) -> Figure {
+fn sample_figure(rng: &mut Rng, people: &Population, duration: f64) -> Figure {
     let sway_amp = rng.uniform(0.0, 0.4);
     let closest = rng.uniform(
-        config.min_distance + sway_amp,
-        (0.75 * config.max_distance).max(config.min_distance + sway_amp),
+        people.min_distance + sway_amp,
+        (0.75 * people.max_distance).max(people.min_distance + sway_amp),
     );
-    let half_path = (config.max_distance.powi(2) - closest.powi(2))
+    let half_path = (people.max_distance.powi(2) - closest.powi(2))
         .max(0.0)
         .sqrt();
     let normal_angle = rng.uniform(0.0, TAU);
@@ -286,6 +411,8 @@ fn sample_figure(rng: &mut Rng, config: &SynthConfig, duration: f64) -> Figure {
         step_freq: speed / 1.4 * rng.uniform(0.8, 1.0),
         step_phase: rng.uniform(0.0, TAU),
         look: sample_look(rng),
+        body: Body::Walker,
+        carry: None,
     }
 }
 
@@ -331,15 +458,21 @@ fn sample_look(rng: &mut Rng) -> Look {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::synth::SynthSplit;
+    use std::collections::{HashMap, HashSet};
 
     fn config() -> SynthConfig {
         SynthConfig::default()
     }
 
+    fn classic() -> WorldStyle {
+        WorldStyle::classic(&config())
+    }
+
     #[test]
     fn figures_stay_in_the_distance_ring_while_present() {
         let c = config();
-        let scene = Scene::sample(&mut Rng::new(5), &c);
+        let scene = Scene::sample(&mut Rng::new(5), &c, &classic());
         assert!(!scene.figures.is_empty());
         for f in &scene.figures {
             let mut t = f.t_enter;
@@ -362,7 +495,7 @@ mod tests {
 
     #[test]
     fn ego_motion_is_small_and_oscillates() {
-        let scene = Scene::sample(&mut Rng::new(9), &config());
+        let scene = Scene::sample(&mut Rng::new(9), &config(), &classic());
         let poses: Vec<Pose> = (0..300).map(|i| scene.ego.pose(i as f64 / 15.0)).collect();
         let max_pitch = poses.iter().map(|p| p.pitch.abs()).fold(0.0, f64::max);
         assert!(
@@ -379,11 +512,46 @@ mod tests {
             motion_scale: 0.0,
             ..config()
         };
-        let scene = Scene::sample(&mut Rng::new(2), &c);
+        let scene = Scene::sample(&mut Rng::new(2), &c, &WorldStyle::classic(&c));
         let (a, b) = (scene.ego.pose(0.0), scene.ego.pose(3.3));
         assert_eq!(
             (a.yaw, a.pitch, a.roll, a.cam_height),
             (b.yaw, b.pitch, b.roll, b.cam_height)
         );
+    }
+
+    #[test]
+    fn varied_worlds_have_groups_standing_people_and_reentries() {
+        let c = config();
+        let (mut reentries, mut standing, mut companions, mut bodies) = (0, 0, 0, HashSet::new());
+        for seed in 0..40 {
+            let mut style = WorldStyle::sample(&mut Rng::new(seed), &c, SynthSplit::Train);
+            style.people.group = 0.5;
+            style.people.standing = 0.2;
+            style.people.reentry = 0.5;
+            let scene = Scene::sample(&mut Rng::new(seed), &c, &style);
+            let mut spans: HashMap<u64, Vec<(f64, f64)>> = HashMap::new();
+            for f in &scene.figures {
+                spans.entry(f.id).or_default().push((f.t_enter, f.t_exit));
+                standing += usize::from(f.pause_len > 1e5);
+                bodies.insert(format!("{:?}", f.body));
+            }
+            for s in spans.values_mut() {
+                s.sort_by(|a, b| a.0.total_cmp(&b.0));
+                // One identity is never in the scene twice at once.
+                assert!(s.windows(2).all(|w| w[1].0 > w[0].1), "{s:?}");
+                reentries += s.len() - 1;
+            }
+            // Companions share a path direction and entry time with another figure.
+            companions += scene
+                .figures
+                .windows(2)
+                .filter(|w| w[0].t_enter == w[1].t_enter && w[0].heading == w[1].heading)
+                .count();
+            let ids: Vec<u64> = spans.keys().copied().collect();
+            assert_eq!(ids.iter().max().copied(), Some(ids.len() as u64));
+        }
+        assert!(reentries > 5 && standing > 5 && companions > 5);
+        assert_eq!(bodies.len(), 2, "{bodies:?}");
     }
 }

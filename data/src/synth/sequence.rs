@@ -1,5 +1,5 @@
-//! One synthetic sequence: its world (people's paths and the backdrop) drawn from one seed,
-//! ready to render any frame, in memory or on demand.
+//! One synthetic sequence: its world (its family, people's paths and the backdrop) drawn from
+//! one seed, ready to render any frame, in memory or on demand.
 
 use std::sync::Arc;
 
@@ -7,8 +7,10 @@ use image::RgbImage;
 
 use super::backdrop::Backdrop;
 use super::config::{SynthConfig, SynthSplit, sequence_name, sequence_seed};
-use super::render::{self, Camera};
+use super::render::{self, Camera, World};
 use super::scene::Scene;
+use super::style::{Scenery, WorldStyle};
+use super::write::compress_jpeg;
 use crate::error::{DataError, Result};
 use crate::rng::{Rng, mix64};
 use crate::sequence::{Annotation, Frame, ImageSource, RenderFrame, Sequence};
@@ -19,23 +21,33 @@ pub struct SynthSequence {
     name: String,
     config: SynthConfig,
     seed: u64,
+    style: WorldStyle,
     scene: Scene,
     backdrop: Backdrop,
 }
 
 impl SynthSequence {
-    /// The sequence drawn from `seed`, named `name`. Fails on invalid knobs.
+    /// The sequence drawn from `seed`, named `name`, in the training sequences' families.
+    /// Fails on invalid knobs.
     pub fn new(config: &SynthConfig, seed: u64, name: impl Into<String>) -> Result<Self> {
+        Self::drawn(config, seed, name.into(), SynthSplit::Train)
+    }
+
+    /// The sequence drawn from `seed` in the families of `split`.
+    fn drawn(config: &SynthConfig, seed: u64, name: String, split: SynthSplit) -> Result<Self> {
         config
             .validate()
             .map_err(|m| DataError::invalid("synthetic data settings", m))?;
         let rng = Rng::new(seed);
-        let scene = Scene::sample(&mut rng.fork(10), config);
-        let backdrop = Backdrop::sample(&mut rng.fork(20));
+        // The family has its own stream, so the classic world's draws are as they were.
+        let style = WorldStyle::sample(&mut rng.fork(30), config, split);
+        let scene = Scene::sample(&mut rng.fork(10), config, &style);
+        let backdrop = Backdrop::sample(&mut rng.fork(20), style.scenery);
         Ok(Self {
-            name: name.into(),
+            name,
             config: config.clone(),
             seed,
+            style,
             scene,
             backdrop,
         })
@@ -48,11 +60,17 @@ impl SynthSequence {
         split: SynthSplit,
         index: u32,
     ) -> Result<Self> {
-        Self::new(
+        Self::drawn(
             config,
             sequence_seed(base, split, index),
             sequence_name(split, index),
+            split,
         )
+    }
+
+    /// The surroundings family it was drawn in.
+    pub fn scenery(&self) -> Scenery {
+        self.style.scenery
     }
 
     /// The sequence name.
@@ -75,11 +93,17 @@ impl SynthSequence {
         self.config.frames == 0
     }
 
-    fn camera(&self) -> Camera {
-        Camera {
-            width: self.config.width,
-            height: self.config.height,
-            max_distance: self.config.max_distance,
+    fn world(&self) -> World<'_> {
+        World {
+            scene: &self.scene,
+            backdrop: &self.backdrop,
+            style: &self.style,
+            camera: Camera {
+                width: self.config.width,
+                height: self.config.height,
+                max_distance: self.style.people.max_distance,
+                projection: self.style.camera.projection,
+            },
         }
     }
 
@@ -98,28 +122,19 @@ impl SynthSequence {
     pub fn frame(&self, index: usize) -> Result<(RgbImage, Vec<Annotation>)> {
         let t = self.check_index(index)?;
         let mut image = RgbImage::new(self.config.width, self.config.height);
-        let anns = render::render(
-            &self.scene,
-            &self.backdrop,
-            self.camera(),
-            t,
-            self.frame_seed(index),
-            Some(&mut image),
-        );
+        let anns = render::render(&self.world(), t, self.frame_seed(index), Some(&mut image));
+        let quality = self.style.sensor.jpeg_quality;
+        if quality < 100 {
+            // The camera's own compression, before any file is written.
+            image = compress_jpeg(&image, quality).map_err(|m| DataError::invalid(&self.name, m))?;
+        }
         Ok((image, anns))
     }
 
     /// The ground truth of frame `index` alone (no pixels drawn; the same boxes as [`Self::frame`]).
     pub fn annotations(&self, index: usize) -> Result<Vec<Annotation>> {
         let t = self.check_index(index)?;
-        Ok(render::render(
-            &self.scene,
-            &self.backdrop,
-            self.camera(),
-            t,
-            self.frame_seed(index),
-            None,
-        ))
+        Ok(render::render(&self.world(), t, self.frame_seed(index), None))
     }
 
     fn frame_seed(&self, index: usize) -> u64 {
