@@ -37,12 +37,14 @@ fn seconds_per_step(preset: Preset, devices: usize, steps: u64, dir: &Path) -> R
     config.devices = devices;
     config.bn_calibration_frames = 0;
     config.checkpoint_every = steps + 1;
-    config.data = DataSource::Synthetic {
+    config.data = DataSource::Synthetic(SyntheticData {
         train: 2,
         val: 0,
         frames: 30,
         seed: omnitrack_data::synth::DEFAULT_SEED,
-    };
+        heldout: 0,
+        style: StyleChoice::Classic,
+    });
     let list = DeviceSpec::Count(devices)
         .devices::<B>(GPU_BACKEND)
         .map_err(|e| e.to_string())?;

@@ -4,6 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use omnitrack_data::clip::{AugmentConfig, ClipConfig, JRDB_EXTEND_FRACTION, WalkConfig};
+use omnitrack_data::synth::StyleChoice;
 use omnitrack_model::BatchNormMode;
 use omnitrack_model::DssmLevels;
 use omnitrack_model::OmniTrackConfig;
@@ -31,16 +32,7 @@ pub enum Budget {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum DataSource {
     /// The built-in synthetic panoramas (generated, nothing to download).
-    Synthetic {
-        /// Training sequences.
-        train: u32,
-        /// Held-out validation sequences (further sequences of the training split's generator).
-        val: u32,
-        /// Frames per sequence.
-        frames: usize,
-        /// Base seed of the generator.
-        seed: u64,
-    },
+    Synthetic(SyntheticData),
     /// A data set on disk.
     Dir {
         /// Its root.
@@ -50,6 +42,31 @@ pub enum DataSource {
         /// Validation sequence names (empty: JRDB's validation list, or the last MOT sequence).
         val: Vec<String>,
     },
+}
+
+/// The synthetic sequences of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SyntheticData {
+    /// Training sequences.
+    pub train: u32,
+    /// Validation sequences (further sequences of the training split's generator, so of its
+    /// families).
+    pub val: u32,
+    /// Frames per sequence.
+    pub frames: usize,
+    /// Base seed of the generator.
+    pub seed: u64,
+    /// Sequences of the held-out families, scored beside validation (runs saved before these
+    /// existed have none).
+    #[serde(default)]
+    pub heldout: u32,
+    /// World family (runs saved before families existed trained on the classic world).
+    #[serde(default = "classic_world")]
+    pub style: StyleChoice,
+}
+
+fn classic_world() -> StyleChoice {
+    StyleChoice::Classic
 }
 
 /// Everything a run needs; serialised with every checkpoint.
@@ -120,6 +137,10 @@ pub struct TrainConfig {
     /// empty banks (runs saved before walks existed).
     #[serde(default)]
     pub walk_clips: usize,
+    /// Score one training sequence at every validation, beside the validation sequences, so
+    /// that memorising shows (runs saved before this did not).
+    #[serde(default)]
+    pub score_train_sequence: bool,
 }
 
 /// Runs saved before gradient accumulation and several devices took one clip per step.
@@ -186,12 +207,14 @@ impl TrainConfig {
             checkpoint_every: 200,
             validate_every_minutes: 6.0,
             max_non_finite: 20,
-            data: DataSource::Synthetic {
+            data: DataSource::Synthetic(SyntheticData {
                 train: 8,
                 val: 2,
                 frames: 150,
                 seed: omnitrack_data::synth::DEFAULT_SEED,
-            },
+                heldout: 2,
+                style: StyleChoice::Random,
+            }),
             workers: 2,
             bn_calibration_frames: default_calibration_frames(),
             skip_bad_frames: false,
@@ -202,6 +225,7 @@ impl TrainConfig {
             // Episodes of 8 clips: with two-frame clips, 16 frames, enough to fill the banks'
             // n_m = 8 entries as at inference.
             walk_clips: 8,
+            score_train_sequence: true,
         }
     }
 

@@ -9,22 +9,34 @@ use omnitrack_data::dataset::split::{
 };
 use omnitrack_data::dataset::{Format, ReadOptions, Warnings};
 use omnitrack_data::sequence::Sequence;
-use omnitrack_data::synth::{SynthConfig, SynthSequence, SynthSplit};
+use omnitrack_data::synth::{StyleChoice, SynthConfig, SynthSequence, SynthSplit};
 
-use crate::config::DataSource;
+use crate::config::{DataSource, SyntheticData};
 use crate::{Result, TrainError};
+
+/// Sequences a run tracks and scores, read from disk as `infer` reads them.
+#[derive(Debug, Clone)]
+pub struct ScoredSet {
+    /// The sequences.
+    pub sequences: Vec<Sequence>,
+    /// Root of their ground truth for `eval`.
+    pub root: PathBuf,
+    /// Layout of `root`.
+    pub format: Format,
+}
 
 /// The sequences a run trains and validates on.
 #[derive(Debug, Clone)]
 pub struct RunData {
     /// Training sequences.
     pub train: Vec<Sequence>,
-    /// Validation sequences (read from disk, as `infer` reads them).
-    pub val: Vec<Sequence>,
-    /// Root of the validation ground truth for `eval`.
-    pub val_root: PathBuf,
-    /// Layout of `val_root`.
-    pub format: Format,
+    /// Validation sequences: the best network is chosen on them.
+    pub val: ScoredSet,
+    /// Synthetic data: sequences of the held-out families, scored beside validation.
+    pub heldout: Option<ScoredSet>,
+    /// One training sequence (the shortest), scored beside validation so that memorising
+    /// shows: a network that scores far better here than on validation learned its data's look.
+    pub train_probe: Option<ScoredSet>,
     /// Frames and ground-truth lines left out reading the data set (`skip_bad_frames`).
     pub skipped: Warnings,
 }
@@ -35,22 +47,27 @@ impl RunData {
     /// sequences that hold no ground-truth box are an error naming the data set: a network
     /// trained on them would learn to find nothing. With `skip_bad_frames` a missing image or a
     /// bad ground-truth line on disk is left out and counted in [`RunData::skipped`].
-    pub fn prepare(source: &DataSource, skip_bad_frames: bool, run_dir: &Path) -> Result<Self> {
+    /// With `probe`, one training sequence is also read back for scoring
+    /// ([`RunData::train_probe`]).
+    pub fn prepare(
+        source: &DataSource,
+        skip_bad_frames: bool,
+        probe: bool,
+        run_dir: &Path,
+    ) -> Result<Self> {
         let options = ReadOptions {
             skip_bad_frames,
             ..ReadOptions::default()
         };
-        let data = match source {
-            DataSource::Synthetic {
-                train,
-                val,
-                frames,
-                seed,
-            } => synthetic(*train, *val, *frames, *seed, run_dir, &options),
+        let mut data = match source {
+            DataSource::Synthetic(synth) => synthetic(synth, run_dir, &options),
             DataSource::Dir { path, format, val } => on_disk(path, format, val, &options),
         }?;
+        if probe {
+            data.train_probe = data.probe(source, run_dir, &options)?;
+        }
         let place = match source {
-            DataSource::Synthetic { .. } => "synthetic data".to_string(),
+            DataSource::Synthetic(_) => "synthetic data".to_string(),
             DataSource::Dir { path, .. } => path.display().to_string(),
         };
         let train = data.train_size();
@@ -74,7 +91,43 @@ impl RunData {
 
     /// How much the run validates on.
     pub fn val_size(&self) -> SplitSize {
-        SplitSize::of(&self.val)
+        SplitSize::of(&self.val.sequences)
+    }
+
+    /// The shortest training sequence as a scored set: for synthetic data written beside the
+    /// validation sequences, for data on disk read from the data set's own root. `None` when
+    /// nothing is validated.
+    fn probe(
+        &self,
+        source: &DataSource,
+        run_dir: &Path,
+        options: &ReadOptions,
+    ) -> Result<Option<ScoredSet>> {
+        let Some(shortest) = self.train.iter().min_by_key(|s| s.len()) else {
+            return Ok(None);
+        };
+        if self.val.sequences.is_empty() {
+            return Ok(None);
+        }
+        let name = shortest.name.clone();
+        let root = match source {
+            DataSource::Synthetic(synth) => {
+                let config = synth_config(synth.frames, synth.style);
+                let index = self.train.iter().position(|s| s.name == name).unwrap_or(0) as u32;
+                let s = SynthSequence::for_split(&config, synth.seed, SynthSplit::Train, index)?;
+                let root = run_dir.join("probe-data");
+                write_once(&s, &root)?;
+                root
+            }
+            DataSource::Dir { path, .. } => path.clone(),
+        };
+        let format = self.val.format;
+        let (sequences, _) = read(&root, format, &[name], options)?;
+        Ok(Some(ScoredSet {
+            sequences,
+            root,
+            format,
+        }))
     }
 
     /// What a user should know before the run: validation sequences without a single box
@@ -137,38 +190,79 @@ impl fmt::Display for SplitSize {
     }
 }
 
-fn synthetic(
-    train: u32,
-    val: u32,
-    frames: usize,
-    seed: u64,
-    run_dir: &Path,
-    options: &ReadOptions,
-) -> Result<RunData> {
-    let config = SynthConfig {
+fn synth_config(frames: usize, style: StyleChoice) -> SynthConfig {
+    SynthConfig {
         frames,
+        style,
         ..SynthConfig::default()
-    };
-    let sequence = |i: u32| SynthSequence::for_split(&config, seed, SynthSplit::Train, i);
-    let train_seqs = (0..train)
-        .map(|i| Ok(sequence(i)?.into_sequence()?))
-        .collect::<Result<Vec<_>>>()?;
-    let val_root = run_dir.join("val-data");
+    }
+}
+
+/// Writes `s` under `root` unless an earlier invocation of the run already did.
+fn write_once(s: &SynthSequence, root: &Path) -> Result<()> {
+    let dir = root.join(s.name());
+    if !dir.join("seqinfo.ini").is_file() {
+        s.write_mot(&dir, &|_| {})?;
+    }
+    Ok(())
+}
+
+/// Synthetic sequences `indices` of `split`, written under `root` and read back.
+fn written(
+    config: &SynthConfig,
+    seed: u64,
+    split: SynthSplit,
+    indices: std::ops::Range<u32>,
+    root: PathBuf,
+    options: &ReadOptions,
+) -> Result<(ScoredSet, Warnings)> {
     let mut names = Vec::new();
-    for i in train..train + val {
-        let s = sequence(i)?;
-        let dir = val_root.join(s.name());
-        if !dir.join("seqinfo.ini").is_file() {
-            s.write_mot(&dir, &|_| {})?;
-        }
+    for i in indices {
+        let s = SynthSequence::for_split(config, seed, split, i)?;
+        write_once(&s, &root)?;
         names.push(s.name().to_string());
     }
-    let (val_seqs, skipped) = read(&val_root, Format::Mot, &names, options)?;
+    let (sequences, skipped) = read(&root, Format::Mot, &names, options)?;
+    let set = ScoredSet {
+        sequences,
+        root,
+        format: Format::Mot,
+    };
+    Ok((set, skipped))
+}
+
+/// Training sequences in memory; validation and held-out sequences written to
+/// `<run>/val-data/` and `<run>/heldout-data/` once, so they can be scored like any data set.
+fn synthetic(synth: &SyntheticData, run_dir: &Path, options: &ReadOptions) -> Result<RunData> {
+    let SyntheticData {
+        train,
+        val,
+        frames,
+        seed,
+        heldout,
+        style,
+    } = *synth;
+    let config = synth_config(frames, style);
+    let train_seqs = (0..train)
+        .map(|i| Ok(SynthSequence::for_split(&config, seed, SynthSplit::Train, i)?.into_sequence()?))
+        .collect::<Result<Vec<_>>>()?;
+    // Validation continues the training split's seeds, so it shares its families.
+    let val_root = run_dir.join("val-data");
+    let (val, mut skipped) =
+        written(&config, seed, SynthSplit::Train, train..train + val, val_root, options)?;
+    let heldout = if heldout > 0 {
+        let root = run_dir.join("heldout-data");
+        let (set, more) = written(&config, seed, SynthSplit::Heldout, 0..heldout, root, options)?;
+        skipped.merge(more);
+        Some(set)
+    } else {
+        None
+    };
     Ok(RunData {
         train: train_seqs,
-        val: val_seqs,
-        val_root,
-        format: Format::Mot,
+        val,
+        heldout,
+        train_probe: None,
         skipped,
     })
 }
@@ -187,9 +281,13 @@ fn on_disk(root: &Path, format: &str, val: &[String], options: &ReadOptions) -> 
     skipped.merge(val_skipped);
     Ok(RunData {
         train,
-        val,
-        val_root: root.to_path_buf(),
-        format,
+        val: ScoredSet {
+            sequences: val,
+            root: root.to_path_buf(),
+            format,
+        },
+        heldout: None,
+        train_probe: None,
         skipped,
     })
 }
@@ -266,7 +364,7 @@ mod tests {
     fn sizes_count_the_sequences_frames_and_boxes_of_each_side() {
         let dir = tempfile::tempdir().unwrap();
         let names = two_sequences(dir.path());
-        let data = RunData::prepare(&source(dir.path(), &names[1]), false, dir.path()).unwrap();
+        let data = RunData::prepare(&source(dir.path(), &names[1]), false, false, dir.path()).unwrap();
         let (train, val) = (data.train_size(), data.val_size());
         assert_eq!((train.sequences, train.frames), (1, 4));
         assert_eq!(train.boxes, gt_lines(dir.path(), &names[0]));
@@ -284,14 +382,14 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let names = two_sequences(dir.path());
         std::fs::remove_file(dir.path().join(&names[0]).join("img1/000002.jpg")).unwrap();
-        let err = RunData::prepare(&source(dir.path(), &names[1]), false, dir.path())
+        let err = RunData::prepare(&source(dir.path(), &names[1]), false, false, dir.path())
             .unwrap_err()
             .to_string();
         assert!(
             err.contains("000002.jpg") && err.contains("missing image"),
             "{err}"
         );
-        let data = RunData::prepare(&source(dir.path(), &names[1]), true, dir.path()).unwrap();
+        let data = RunData::prepare(&source(dir.path(), &names[1]), true, false, dir.path()).unwrap();
         assert_eq!((data.train_size().frames, data.skipped.skipped), (3, 1));
     }
 
@@ -300,7 +398,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let names = two_sequences(dir.path());
         std::fs::write(dir.path().join(&names[0]).join("gt/gt.txt"), "").unwrap();
-        let err = RunData::prepare(&source(dir.path(), &names[1]), false, dir.path()).unwrap_err();
+        let err = RunData::prepare(&source(dir.path(), &names[1]), false, false, dir.path()).unwrap_err();
         let msg = err.to_string();
         assert!(
             msg.contains(&dir.path().display().to_string())
@@ -309,7 +407,7 @@ mod tests {
             "{msg}"
         );
         // Validating on the empty sequence instead, the run can train, with a warning.
-        let data = RunData::prepare(&source(dir.path(), &names[0]), false, dir.path()).unwrap();
+        let data = RunData::prepare(&source(dir.path(), &names[0]), false, false, dir.path()).unwrap();
         let warning = data.warning().unwrap();
         assert!(warning.contains("validation sequences (1 sequence(s), 4 frames, 0 boxes)"));
     }

@@ -26,8 +26,8 @@ pub mod trainer;
 mod validation;
 
 // What a run reads back: its data, its logs, its learning-rate schedule.
-pub use data::RunData;
-pub use log::{LogTable, ValidationMetrics};
+pub use data::{RunData, ScoredSet};
+pub use log::{LogTable, ValidationMetrics, ValidationReport};
 pub use schedule::Schedule;
 
 use std::path::PathBuf;

@@ -10,6 +10,52 @@ use omnitrack_data::durable::write_atomic;
 
 /// Columns of the validation log, after `step`.
 pub(crate) const VALIDATION_COLUMNS: [&str; 5] = ["HOTA", "DetA", "AssA", "IDF1", "MOTA"];
+/// Columns of the held-out families' scores, after the validation columns.
+const HELDOUT_COLUMNS: [&str; 5] = [
+    "heldout_HOTA",
+    "heldout_DetA",
+    "heldout_AssA",
+    "heldout_IDF1",
+    "heldout_MOTA",
+];
+/// Column of the training sequence's HOTA, last.
+const TRAIN_SEQUENCE_COLUMN: &str = "train_HOTA";
+
+/// The validation log's columns after `step` for a run that scores the held-out families
+/// and a training sequence (each when asked).
+pub(crate) fn validation_columns(heldout: bool, train_sequence: bool) -> Vec<&'static str> {
+    let mut columns = VALIDATION_COLUMNS.to_vec();
+    if heldout {
+        columns.extend(HELDOUT_COLUMNS);
+    }
+    if train_sequence {
+        columns.push(TRAIN_SEQUENCE_COLUMN);
+    }
+    columns
+}
+
+/// Everything one validation scored.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ValidationReport {
+    /// The validation sequences: the best network is chosen on these.
+    pub val: ValidationMetrics,
+    /// The held-out families' sequences (synthetic data).
+    pub heldout: Option<ValidationMetrics>,
+    /// HOTA of one training sequence, to show memorising.
+    pub train_hota: Option<f64>,
+}
+
+impl ValidationReport {
+    /// The values in the order of [`validation_columns`].
+    pub fn values(&self) -> Vec<f64> {
+        let mut v = self.val.values().to_vec();
+        if let Some(h) = self.heldout {
+            v.extend(h.values());
+        }
+        v.extend(self.train_hota);
+        v
+    }
+}
 
 /// Validation metrics of one evaluation, as fractions.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -11,9 +11,12 @@ use omnitrack_infer::run_dir::{RUNS_DIR, given_checkpoint};
 use omnitrack_model::DssmLevels;
 use omnitrack_model::Preset;
 use omnitrack_model::check_input_size;
-use omnitrack_train::ValidationMetrics;
+use omnitrack_train::{ValidationMetrics, ValidationReport};
 use omnitrack_train::checkpoint::{BEST_DIR, CHECKPOINT_DIR, read_state};
-use omnitrack_train::config::{BackboneWeights, Budget, DataSource, NetworkChange, TrainConfig};
+use omnitrack_data::synth::StyleChoice;
+use omnitrack_train::config::{
+    BackboneWeights, Budget, DataSource, NetworkChange, SyntheticData, TrainConfig,
+};
 use omnitrack_train::devices::DeviceSpec;
 use omnitrack_train::step::ClipStats;
 use omnitrack_train::trainer::{Progress, Trainer};
@@ -44,9 +47,22 @@ struct Cli {
     /// Synthetic data: training sequences (at least 1).
     #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u32).range(1..))]
     train_sequences: u32,
-    /// Synthetic data: held-out validation sequences (0: no validation).
+    /// Synthetic data: validation sequences, of the training sequences' families (0: no
+    /// validation). The best network is chosen on them.
     #[arg(long, default_value_t = 2)]
     val_sequences: u32,
+    /// Synthetic data: sequences of the held-out families (surroundings and body models that
+    /// no training sequence uses), scored at every validation beside it (0: none).
+    #[arg(long, default_value_t = 2)]
+    heldout_sequences: u32,
+    /// Synthetic data: world family, as `data synth --style`: random (per sequence), one
+    /// surroundings family (field, street, campus, corridor, wall) or classic.
+    #[arg(long, default_value = "random")]
+    style: StyleChoice,
+    /// Do not score a training sequence at every validation. By default its HOTA is printed
+    /// and logged (`train_HOTA` in val.csv) beside validation's, so memorising shows.
+    #[arg(long)]
+    no_train_score: bool,
     /// Synthetic data: frames per sequence.
     #[arg(long, default_value_t = 150)]
     frames: usize,
@@ -300,12 +316,14 @@ fn config_from(cli: &Cli) -> Result<TrainConfig> {
             format: cli.format.clone(),
             val: cli.val.clone(),
         },
-        None => DataSource::Synthetic {
+        None => DataSource::Synthetic(SyntheticData {
             train: cli.train_sequences,
             val: cli.val_sequences,
             frames: cli.frames,
             seed: omnitrack_data::synth::DEFAULT_SEED,
-        },
+            heldout: cli.heldout_sequences,
+            style: cli.style,
+        }),
     };
     if let Some(lr) = cli.lr {
         c.schedule.base_lr = lr;
@@ -322,6 +340,7 @@ fn config_from(cli: &Cli) -> Result<TrainConfig> {
     if let Some(n) = cli.walk_clips {
         c.walk_clips = n;
     }
+    c.score_train_sequence = !cli.no_train_score;
     if let Some(path) = &cli.backbone_weights {
         c.backbone_weights = Some(BackboneWeights::of(path)?);
     }
@@ -500,8 +519,14 @@ impl Progress for Bar {
         }
     }
 
-    fn validated(&mut self, step: u64, metrics: &ValidationMetrics) {
-        let line = format!("step {step}: {}", metrics_line(metrics));
+    fn validated(&mut self, step: u64, report: &ValidationReport) {
+        let mut line = format!("step {step}: {}", metrics_line(&report.val));
+        if let Some(h) = report.heldout {
+            line += &format!(" | held-out families: HOTA {:.2}", 100.0 * h.hota);
+        }
+        if let Some(t) = report.train_hota {
+            line += &format!(" | training sequence: HOTA {:.2}", 100.0 * t);
+        }
         if self.bar.is_hidden() {
             println!("{line}");
         } else {

@@ -11,33 +11,33 @@ use omnitrack_model::OmniTrack;
 use omnitrack_model::ops::TrackerBackend;
 
 use crate::Result;
-use crate::data::RunData;
+use crate::data::ScoredSet;
 
-/// Tracks `data.val` with `model` in `mode`, writes the results to `out_dir` and scores them.
+/// Tracks `set` with `model` in `mode`, writes the results to `out_dir` and scores them.
 pub(crate) fn validate<B: TrackerBackend>(
     model: OmniTrack<B>,
     extend_fraction: f64,
     device: &B::Device,
-    data: &RunData,
+    set: &ScoredSet,
     mode: Mode,
     out_dir: &Path,
 ) -> Result<Summary> {
     let mut tracker = NetworkTracker::new(model, extend_fraction, device.clone());
     track_dataset(
         &mut tracker,
-        &data.val,
+        &set.sequences,
         &TrackOptions::new(mode),
         out_dir,
-        data.format,
+        set.format,
         &mut |_| Ok(()),
     )?;
     let options = Options {
-        format: data.format.into(),
+        format: set.format.into(),
         preproc: None,
-        seqs: data.val.iter().map(|s| s.name.clone()).collect(),
+        seqs: set.sequences.iter().map(|s| s.name.clone()).collect(),
         threads: 2,
     };
-    Ok(evaluate_dirs(&data.val_root, out_dir, &options)?
+    Ok(evaluate_dirs(&set.root, out_dir, &options)?
         .combined
         .summary())
 }

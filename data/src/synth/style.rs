@@ -100,6 +100,19 @@ impl fmt::Display for StyleChoice {
     }
 }
 
+impl serde::Serialize for StyleChoice {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for StyleChoice {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let name = String::deserialize(d)?;
+        name.parse().map_err(serde::de::Error::custom)
+    }
+}
+
 impl FromStr for StyleChoice {
     type Err = String;
 
@@ -345,6 +358,11 @@ mod tests {
         for s in ["random", "classic", "field", "street", "campus", "corridor", "wall"] {
             assert_eq!(s.parse::<StyleChoice>().unwrap().to_string(), s);
         }
+        let json = serde_json::to_string(&StyleChoice::Scenery(Scenery::Corridor)).unwrap();
+        assert_eq!(json, "\"corridor\"");
+        let back: StyleChoice = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, StyleChoice::Scenery(Scenery::Corridor));
+        assert!(serde_json::from_str::<StyleChoice>("\"jungle\"").is_err());
         let err = "jungle".parse::<StyleChoice>().unwrap_err();
         assert!(err.contains("jungle") && err.contains("corridor"), "{err}");
     }

@@ -30,7 +30,7 @@ pub trait Progress {
     /// After a step (or a skipped one, `stats.loss` non-finite).
     fn step(&mut self, step: u64, total: u64, stats: &ClipStats);
     /// After a validation.
-    fn validated(&mut self, step: u64, metrics: &ValidationMetrics);
+    fn validated(&mut self, step: u64, report: &ValidationReport);
     /// A one-line notice.
     fn note(&mut self, message: &str);
 }

@@ -19,7 +19,7 @@ use super::run::TRAIN_COLUMNS;
 use crate::checkpoint::{self, NonFiniteCounters, SamplerState, TrainState};
 use crate::config::{Budget, TrainConfig};
 use crate::data::RunData;
-use crate::log::{CsvLog, VALIDATION_COLUMNS};
+use crate::log::{CsvLog, validation_columns};
 use crate::optim::TrainOptimizer;
 use crate::parallel::Devices;
 use crate::schedule::Schedule;
@@ -65,7 +65,8 @@ where
         let data = prepare_run_folder(&config, run_dir)?;
         let mut state = start.state;
         let loader = clip_loader(&config, &data, &state)?;
-        let (train_log, val_log) = open_logs(run_dir, resume, state.step)?;
+        let columns = validation_columns(data.heldout.is_some(), data.train_probe.is_some());
+        let (train_log, val_log) = open_logs(run_dir, resume, state.step, &columns)?;
         let seconds_before = state.seconds;
         if resume {
             // The budget (and the other flags a resume may change) hold for the rest of the
@@ -170,7 +171,8 @@ fn initialise_now<B: AutodiffBackend>(model: &OmniTrack<B>) {
 fn prepare_run_folder(config: &TrainConfig, run_dir: &Path) -> Result<RunData> {
     let new_folder = !run_dir.exists();
     std::fs::create_dir_all(run_dir).map_err(|e| TrainError::io(run_dir, e))?;
-    RunData::prepare(&config.data, config.skip_bad_frames, run_dir).inspect_err(|_| {
+    let probe = config.score_train_sequence;
+    RunData::prepare(&config.data, config.skip_bad_frames, probe, run_dir).inspect_err(|_| {
         if new_folder {
             let _ = std::fs::remove_dir_all(run_dir);
         }
@@ -241,17 +243,22 @@ fn load_backbone<B: AutodiffBackend>(
     Ok(report)
 }
 
-fn open_logs(run_dir: &Path, resume: bool, step: u64) -> Result<(CsvLog, CsvLog)> {
+fn open_logs(
+    run_dir: &Path,
+    resume: bool,
+    step: u64,
+    val_columns: &[&str],
+) -> Result<(CsvLog, CsvLog)> {
     let train = run_dir.join("train.csv");
     let val = run_dir.join("val.csv");
     if resume {
         // Rows of steps after the checkpoint are redone; validation rows at the checkpoint's step stay.
         let train_log = CsvLog::resume(&train, &TRAIN_COLUMNS, step.saturating_sub(1))?;
-        Ok((train_log, CsvLog::resume(&val, &VALIDATION_COLUMNS, step)?))
+        Ok((train_log, CsvLog::resume(&val, val_columns, step)?))
     } else {
         Ok((
             CsvLog::create(&train, &TRAIN_COLUMNS)?,
-            CsvLog::create(&val, &VALIDATION_COLUMNS)?,
+            CsvLog::create(&val, val_columns)?,
         ))
     }
 }

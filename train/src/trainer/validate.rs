@@ -10,7 +10,8 @@ use omnitrack_model::recalibrate;
 use super::{Progress, Trainer};
 use crate::Result;
 use crate::checkpoint::{self, BestValidation};
-use crate::log::{LogTable, ValidationMetrics};
+use crate::data::ScoredSet;
+use crate::log::{LogTable, ValidationMetrics, ValidationReport};
 use crate::plot::{Curves, plot_curves};
 use crate::step::image_tensor;
 use crate::validation::validate;
@@ -49,24 +50,46 @@ where
         }
     }
 
+    /// Scores the validation sequences, and beside them the held-out families and one
+    /// training sequence where the run has them.
+    fn score(&self, out: &std::path::Path) -> Result<ValidationReport> {
+        let score = |set: &ScoredSet, dir: &str| -> Result<ValidationMetrics> {
+            let summary = validate(
+                self.model.valid(),
+                self.config.extend_fraction,
+                self.devices.main(),
+                set,
+                Mode::Auto,
+                &out.join(dir),
+            )?;
+            Ok(ValidationMetrics {
+                hota: summary.hota,
+                deta: summary.det_a,
+                assa: summary.ass_a,
+                idf1: summary.idf1,
+                mota: summary.mota,
+            })
+        };
+        Ok(ValidationReport {
+            val: score(&self.data.val, ".")?,
+            heldout: self.data.heldout.as_ref().map(|s| score(s, "heldout")).transpose()?,
+            train_hota: (self.data.train_probe.as_ref())
+                .map(|s| score(s, "train").map(|m| m.hota))
+                .transpose()?,
+        })
+    }
+
     pub(super) fn validate(&mut self, progress: &mut dyn Progress) -> Result<()> {
         self.recalibrate_norms(progress);
-        if self.data.val.is_empty() {
+        if self.data.val.sequences.is_empty() {
             return Ok(());
         }
         let out = self
             .run_dir
             .join("val")
             .join(format!("step-{:07}", self.state.step));
-        let summary = match validate(
-            self.model.valid(),
-            self.config.extend_fraction,
-            self.devices.main(),
-            &self.data,
-            Mode::Auto,
-            &out,
-        ) {
-            Ok(summary) => summary,
+        let report = match self.score(&out) {
+            Ok(report) => report,
             // A failed validation costs its figures, never the run.
             Err(e) => {
                 progress.note(&format!(
@@ -76,14 +99,8 @@ where
                 return Ok(());
             }
         };
-        let metrics = ValidationMetrics {
-            hota: summary.hota,
-            deta: summary.det_a,
-            assa: summary.ass_a,
-            idf1: summary.idf1,
-            mota: summary.mota,
-        };
-        self.val_log.append(self.state.step, &metrics.values())?;
+        let metrics = report.val;
+        self.val_log.append(self.state.step, &report.values())?;
         self.last_validation = Some((self.state.step, metrics));
         // Ties go to the later network: it has trained longer for the same score.
         if self.state.best.is_none_or(|b| metrics.hota >= b.hota) {
@@ -93,7 +110,7 @@ where
             });
             checkpoint::save_best::<B, _>(&self.run_dir, &self.model, &self.state)?;
         }
-        progress.validated(self.state.step, &metrics);
+        progress.validated(self.state.step, &report);
         self.plot()
     }
 

@@ -72,12 +72,14 @@ pub fn on_disk(root: &Path, val: &str) -> DataSource {
 pub fn tiny_config(steps: u64) -> TrainConfig {
     let mut c = TrainConfig::for_preset(Preset::Tiny);
     c.budget = Budget::Steps(steps);
-    c.data = DataSource::Synthetic {
+    c.data = DataSource::Synthetic(SyntheticData {
         train: 1,
         val: 0,
         frames: 12,
         seed: omnitrack_data::synth::DEFAULT_SEED,
-    };
+        heldout: 0,
+        style: StyleChoice::Classic,
+    });
     c.workers = 1;
     c
 }
