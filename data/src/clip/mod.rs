@@ -16,16 +16,28 @@
 //! the extension), all under the box's own identity and marked [`Target::is_clone`]. Boxes are
 //! `[cx, cy, w, h]` normalised by `W'` and the height.
 
+mod augment_config;
+mod augmentation;
+mod blur;
+mod cutout;
+mod jpeg;
+mod level;
 mod loader;
+mod noise;
 mod sampler;
 mod stream;
+mod taps;
 mod transform;
 
+pub use augment_config::AugmentConfig;
+pub use augmentation::{Augmentation, MAX_CUTOUTS};
+pub use cutout::Cutout;
+pub use level::AugmentLevel;
 pub use loader::{ClipLoader, LoaderStats};
 pub use sampler::WalkPlace;
 pub(crate) use sampler::{ClipSampler, ClipSpec};
 pub use stream::FrameStream;
-pub use transform::{Augmentation, ClipFrame, Plan, Target, extended_width};
+pub use transform::{ClipFrame, Plan, Target, extended_width};
 
 use image::RgbImage;
 
@@ -34,46 +46,6 @@ use crate::sequence::{Annotation, Frame, Sequence};
 
 /// JRDB's extension: 400 extra columns on a 3760-wide panorama (the reference code's 4160).
 pub const JRDB_EXTEND_FRACTION: f64 = 400.0 / 3760.0;
-
-/// Per-clip augmentation settings.
-#[derive(Debug, Clone, PartialEq)]
-pub struct AugmentConfig {
-    /// Rotate the panorama by a random number of columns (a change of heading; boxes wrap).
-    pub roll: bool,
-    /// Probability of a left–right mirror.
-    pub flip_prob: f64,
-    /// Brightness, contrast and saturation are scaled by `1 ± amount` (uniform).
-    pub brightness: f32,
-    /// See `brightness`.
-    pub contrast: f32,
-    /// See `brightness`.
-    pub saturation: f32,
-}
-
-impl Default for AugmentConfig {
-    fn default() -> Self {
-        Self {
-            roll: true,
-            flip_prob: 0.5,
-            brightness: 0.2,
-            contrast: 0.2,
-            saturation: 0.2,
-        }
-    }
-}
-
-impl AugmentConfig {
-    /// No augmentation (validation, inference, the reference code's setting).
-    pub fn none() -> Self {
-        Self {
-            roll: false,
-            flip_prob: 0.0,
-            brightness: 0.0,
-            contrast: 0.0,
-            saturation: 0.0,
-        }
-    }
-}
 
 /// Settings of the clip pipeline.
 #[derive(Debug, Clone, PartialEq)]
@@ -179,10 +151,6 @@ impl ClipConfig {
                 "minimum piece width must be finite",
             ),
             (
-                (0.0..=1.0).contains(&self.augment.flip_prob),
-                "flip probability must be in [0, 1]",
-            ),
-            (
                 self.workers >= 1 && self.queue >= 1,
                 "workers and queue must be at least 1",
             ),
@@ -190,7 +158,8 @@ impl ClipConfig {
         checks
             .iter()
             .find(|(ok, _)| !ok)
-            .map_or(Ok(()), |(_, m)| Err((*m).to_string()))
+            .map_or(Ok(()), |(_, m)| Err((*m).to_string()))?;
+        self.augment.validate()
     }
 }
 
@@ -282,7 +251,7 @@ pub(crate) fn prepare(
 ) -> Result<ClipFrame> {
     let image = sequence.load_frame(frame)?;
     Ok(ClipFrame {
-        image: plan.image(&image)?,
+        image: plan.frame_image(&image, u64::from(frame.number))?,
         targets: plan.targets(&frame.annotations, config),
         number: frame.number,
         timestamp: frame.timestamp,

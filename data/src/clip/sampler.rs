@@ -5,7 +5,7 @@
 //! Clip `k` is a pure function of (seed, k), so the stream of clips is the same for any number
 //! of worker threads, and resuming at clip `k` continues the stream exactly.
 
-use super::transform::Augmentation;
+use super::Augmentation;
 use super::{AugmentConfig, ClipConfig, WalkConfig};
 use crate::error::{DataError, Result};
 use crate::rng::Rng;

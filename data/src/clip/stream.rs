@@ -5,7 +5,8 @@ use std::sync::Arc;
 use std::sync::mpsc::{Receiver, sync_channel};
 use std::thread::JoinHandle;
 
-use super::transform::{Augmentation, ClipFrame, Plan};
+use super::Augmentation;
+use super::transform::{ClipFrame, Plan};
 use super::{ClipConfig, prepare};
 use crate::error::Result;
 use crate::sequence::Sequence;

@@ -1,85 +1,42 @@
-//! One frame into network input: per-clip augmentation (a 360° roll, a mirror, colour jitter),
-//! the 360° horizontal extension (the leftmost columns repeated on the right), resampling to
-//! the input size, ImageNet normalisation into a CHW `f32` buffer, and the matching targets
-//! (boxes cloned across the seam under the same identity, normalised cxcywh).
+//! One frame into network input: the 360° horizontal extension (the leftmost columns repeated
+//! on the right), resampling to the input size under the clip's [`Augmentation`], ImageNet
+//! normalisation into a CHW `f32` buffer, and the matching targets (boxes cloned across the
+//! seam under the same identity, normalised cxcywh).
 //!
 //! Geometry and resampling are one pass: each output pixel is a filtered sum of source pixels
-//! found through the column map (roll, mirror, wrap), so the extended image is never built.
+//! found through the column map (roll, mirror, wrap) and the row map (the vertical zoom), so
+//! the extended image is never built.
+//!
+//! The order follows how a frame comes to be — scene, optics, sensor, storage — with the
+//! augmentations that need neighbourhoods kept off the path that has none:
+//! 1. JPEG re-encoding of the source ([`jpeg`](super::jpeg): compression is at source scale);
+//! 2. resampling with roll, mirror and vertical zoom (one pass, the targets mapped alike);
+//! 3. blur and motion blur of the resampled 0–255 pixels ([`Blur`]): optical, so before the
+//!    sensor's response; being linear, they also commute with the resampling;
+//! 4. colour jitter, then sensor noise (noise is added to what the sensor measured, so the
+//!    jitter does not scale it), each pixel clamped to 0–255;
+//! 5. ImageNet normalisation;
+//! 6. cut-out rectangles in their normalised flat colour, last, so nothing blurs, tints or
+//!    noises them: they stand for an occluder hiding the scene, not part of it.
+//!
+//! Without blur, noise or cut-out (validation, inference, the light preset) steps 2, 4 and 5
+//! are one pass straight into the output, as they always were.
 
 use image::RgbImage;
 
-use super::{AugmentConfig, ClipConfig};
+use super::blur::Blur;
+use super::jpeg::reencode;
+use super::noise::Noise;
+use super::taps::{Taps, resampling};
+use super::{Augmentation, ClipConfig};
 use crate::error::{DataError, Result};
 use crate::geometry::BBox;
-use crate::rng::Rng;
 use crate::sequence::Annotation;
 
 /// ImageNet channel means on the 0–255 scale (RGB), as the reference pipeline uses.
 pub(crate) const IMAGENET_MEAN: [f32; 3] = [123.675, 116.28, 103.53];
 /// ImageNet channel standard deviations on the 0–255 scale (RGB).
 pub(crate) const IMAGENET_STD: [f32; 3] = [58.395, 57.12, 57.375];
-
-/// The augmentation of one clip, identical for all its frames.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Augmentation {
-    /// The panorama is rotated by `roll · W` columns (rounded down): augmented column `j`
-    /// shows column `j + roll · W` (mod W) of the possibly mirrored panorama. In `[0, 1)`.
-    pub roll: f64,
-    /// Mirror left–right.
-    pub flip: bool,
-    /// Brightness multiplier (1 = unchanged).
-    pub brightness: f32,
-    /// Contrast multiplier about mid-grey (1 = unchanged).
-    pub contrast: f32,
-    /// Saturation multiplier (1 = unchanged, 0 = grey).
-    pub saturation: f32,
-}
-
-impl Augmentation {
-    /// No change.
-    pub(crate) const IDENTITY: Self = Self {
-        roll: 0.0,
-        flip: false,
-        brightness: 1.0,
-        contrast: 1.0,
-        saturation: 1.0,
-    };
-
-    /// Draws an augmentation.
-    pub fn sample(rng: &mut Rng, config: &AugmentConfig) -> Self {
-        let jitter = |rng: &mut Rng, amount: f32| 1.0 + amount * (2.0 * rng.unit() as f32 - 1.0);
-        Self {
-            roll: if config.roll { rng.unit() } else { 0.0 },
-            flip: rng.chance(config.flip_prob),
-            brightness: jitter(rng, config.brightness),
-            contrast: jitter(rng, config.contrast),
-            saturation: jitter(rng, config.saturation),
-        }
-    }
-
-    /// The box in the augmented panorama, left edge wrapped into `[0, W)`.
-    pub(crate) fn apply_to_box(&self, b: BBox, width: u32) -> BBox {
-        let w = f64::from(width);
-        let x = if self.flip { w - b.x - b.w } else { b.x };
-        BBox {
-            x: x - f64::from(self.roll_columns(width)),
-            ..b
-        }
-        .wrapped(w)
-    }
-
-    /// The roll in whole columns of a panorama `width` wide.
-    pub(crate) fn roll_columns(&self, width: u32) -> u32 {
-        ((self.roll * f64::from(width)).floor() as u32).min(width.saturating_sub(1))
-    }
-
-    /// Source column under the centre of augmented column `j` (any integer; wraps).
-    fn source_column(&self, j: i64, width: u32) -> u32 {
-        let w = i64::from(width);
-        let k = (j + i64::from(self.roll_columns(width))).rem_euclid(w);
-        (if self.flip { w - 1 - k } else { k }) as u32
-    }
-}
 
 /// A network-ready frame: a CHW image and its targets.
 #[derive(Debug, Clone, PartialEq)]
@@ -108,39 +65,6 @@ pub struct Target {
     pub is_clone: bool,
 }
 
-/// Filter taps of every output row or column, stored flat: output `o` uses
-/// `taps[start[o]..start[o + 1]]`, pairs of source index and weight summing to 1.
-#[derive(Debug, Clone)]
-struct Taps {
-    start: Vec<usize>,
-    taps: Vec<(u32, f32)>,
-}
-
-impl Taps {
-    fn of(&self, o: usize) -> &[(u32, f32)] {
-        &self.taps[self.start[o]..self.start[o + 1]]
-    }
-
-    /// The source of each output when every output copies exactly one source sample.
-    fn single_sources(&self) -> Option<impl Iterator<Item = usize> + '_> {
-        let single =
-            self.start.windows(2).all(|w| w[1] == w[0] + 1) && self.taps.iter().all(|t| t.1 == 1.0);
-        single.then(|| self.taps.iter().map(|t| t.0 as usize))
-    }
-
-    /// `dst[o] = Σ weight · sample(index)` over the taps of each output `o`.
-    fn apply(&self, dst: &mut [[f32; 3]], sample: impl Fn(usize) -> [f32; 3]) {
-        for (o, d) in dst.iter_mut().enumerate() {
-            let mut acc = [0f32; 3];
-            for &(c, wt) in self.of(o) {
-                let s = sample(c as usize);
-                acc = [acc[0] + wt * s[0], acc[1] + wt * s[1], acc[2] + wt * s[2]];
-            }
-            *d = acc;
-        }
-    }
-}
-
 /// Colour jitter and ImageNet normalisation of one pixel.
 struct Normaliser {
     jitter: bool,
@@ -153,14 +77,22 @@ struct Normaliser {
 
 impl Normaliser {
     fn apply(&self, rgb: [f32; 3]) -> [f32; 3] {
-        let rgb = if self.jitter {
+        self.normalise(self.colour(rgb))
+    }
+
+    /// Saturation, contrast and brightness, clamped to 0–255.
+    fn colour(&self, rgb: [f32; 3]) -> [f32; 3] {
+        if self.jitter {
             let grey = 0.299 * rgb[0] + 0.587 * rgb[1] + 0.114 * rgb[2];
             rgb.map(|v| {
                 ((grey + self.saturation * (v - grey)) * self.gain + self.offset).clamp(0.0, 255.0)
             })
         } else {
             rgb
-        };
+        }
+    }
+
+    fn normalise(&self, rgb: [f32; 3]) -> [f32; 3] {
         [0, 1, 2].map(|c| rgb[c] * self.scale[c] + self.shift[c])
     }
 }
@@ -173,6 +105,9 @@ pub struct Plan {
     out: (usize, usize),
     columns: Taps,
     rows: Taps,
+    /// One panorama turn in output columns: the blur and the cut-outs repeat with it.
+    period: f64,
+    blur: Blur,
     augmentation: Augmentation,
 }
 
@@ -191,16 +126,22 @@ impl Plan {
             return Err(DataError::invalid("clip pipeline", m));
         }
         let extended_width = extended_width(config, width);
-        let columns = taps(extended_width, out_w, |j| {
+        let columns = resampling(f64::from(extended_width), 0.0, out_w, |j| {
             augmentation.source_column(j, width)
         });
-        let rows = taps(height, out_h, |j| j.clamp(0, i64::from(height) - 1) as u32);
+        let (first_row, row_count) = augmentation.row_window(height);
+        let rows = resampling(row_count, first_row, out_h, |j| {
+            j.clamp(0, i64::from(height) - 1) as u32
+        });
+        let period = out_w as f64 * f64::from(width) / f64::from(extended_width);
         Ok(Self {
             source: (width, height),
             extended_width,
             out: (out_h, out_w),
             columns,
             rows,
+            period,
+            blur: Blur::new(&augmentation, (out_h, out_w), period),
             augmentation,
         })
     }
@@ -210,9 +151,16 @@ impl Plan {
         self.extended_width
     }
 
-    /// Resamples `image` into a normalised CHW buffer; an image of another size than the
-    /// plan's is an error.
+    /// Resamples `image` into a normalised CHW buffer, with the sensor noise of frame 0; an
+    /// image of another size than the plan's is an error.
     pub fn image(&self, image: &RgbImage) -> Result<Vec<f32>> {
+        self.frame_image(image, 0)
+    }
+
+    /// Resamples `image`, frame `frame` of its clip, into a normalised CHW buffer: `frame`
+    /// chooses the sensor noise, so each frame has its own and building a frame again gives
+    /// the same values. An image of another size than the plan's is an error.
+    pub fn frame_image(&self, image: &RgbImage, frame: u64) -> Result<Vec<f32>> {
         let (w, h) = self.source;
         if image.dimensions() != (w, h) {
             let m = format!(
@@ -222,22 +170,56 @@ impl Plan {
             );
             return Err(DataError::invalid("clip pipeline", m));
         }
+        let reencoded = match self.augmentation.jpeg_quality {
+            Some(quality) => Some(reencode(image, quality)?),
+            None => None,
+        };
+        let image = reencoded.as_ref().unwrap_or(image);
         let (out_h, out_w) = self.out;
         let plane = out_h * out_w;
         let mut out = vec![0f32; 3 * plane];
-        let (red, rest) = out.split_at_mut(plane);
-        let (green, blue) = rest.split_at_mut(plane);
         let norm = self.normaliser();
-        let mut emit = |oy: usize, line: &[[f32; 3]]| {
-            let at = oy * out_w;
-            let planes = red[at..at + out_w]
-                .iter_mut()
-                .zip(&mut green[at..at + out_w])
-                .zip(&mut blue[at..at + out_w]);
-            for (((r, g), b), px) in planes.zip(line) {
-                [*r, *g, *b] = norm.apply(*px);
-            }
-        };
+        if !self.augmentation.has_image_effects() {
+            let (red, rest) = out.split_at_mut(plane);
+            let (green, blue) = rest.split_at_mut(plane);
+            self.resample(image, |oy, line| {
+                let at = oy * out_w;
+                let planes = red[at..at + out_w]
+                    .iter_mut()
+                    .zip(&mut green[at..at + out_w])
+                    .zip(&mut blue[at..at + out_w]);
+                for (((r, g), b), px) in planes.zip(line) {
+                    [*r, *g, *b] = norm.apply(*px);
+                }
+            });
+            return Ok(out);
+        }
+        let mut pixels = vec![[0f32; 3]; plane];
+        self.resample(image, |oy, line| {
+            pixels[oy * out_w..(oy + 1) * out_w].copy_from_slice(line);
+        });
+        if self.blur.is_active() {
+            self.blur.apply(&mut pixels, out_w);
+        }
+        let mut noise = Noise::of_frame(&self.augmentation, frame);
+        for (i, px) in pixels.into_iter().enumerate() {
+            let rgb = norm.colour(px);
+            let rgb = noise.as_mut().map_or(rgb, |n| n.add(rgb));
+            let [r, g, b] = norm.normalise(rgb);
+            [out[i], out[plane + i], out[2 * plane + i]] = [r, g, b];
+        }
+        for cut in self.augmentation.cutouts.iter().flatten() {
+            let fill = norm.normalise(cut.colour.map(f32::from));
+            cut.paint(&mut out, self.out, self.period, fill);
+        }
+        Ok(out)
+    }
+
+    /// The geometry pass: each output row of `image` (0–255, before any colour change), in
+    /// order, to `emit`.
+    fn resample(&self, image: &RgbImage, mut emit: impl FnMut(usize, &[[f32; 3]])) {
+        let (w, h) = self.source;
+        let out_w = self.out.1;
         let source_rows: Vec<&[[u8; 3]]> = image
             .as_raw()
             .chunks_exact(w as usize * 3)
@@ -254,26 +236,17 @@ impl Plan {
                 resample_row(r, &mut line);
                 emit(oy, &line);
             }
-            return Ok(out);
+            return;
         }
         // Horizontal pass over every source row, then the vertical filter.
         let mut rows = vec![[0f32; 3]; h as usize * out_w];
         for (r, dst) in rows.chunks_exact_mut(out_w).enumerate() {
             resample_row(r, dst);
         }
-        for oy in 0..out_h {
-            line.fill([0.0; 3]);
-            for &(r, wt) in self.rows.of(oy) {
-                for (d, s) in line
-                    .iter_mut()
-                    .zip(&rows[r as usize * out_w..(r as usize + 1) * out_w])
-                {
-                    *d = [d[0] + wt * s[0], d[1] + wt * s[1], d[2] + wt * s[2]];
-                }
-            }
+        for oy in 0..self.out.0 {
+            self.rows.filter_row(oy, &rows, &mut line);
             emit(oy, &line);
         }
-        Ok(out)
     }
 
     fn normaliser(&self) -> Normaliser {
@@ -292,17 +265,19 @@ impl Plan {
 
     /// Targets of `annotations`: each box augmented, then its pieces in the extended image
     /// (the box itself, its repeat shifted by ±W where that lands in view), clipped to the
-    /// image; pieces narrower than `min_piece_width` source pixels are left out.
+    /// image; pieces narrower than `min_piece_width` source pixels, and boxes the vertical
+    /// zoom moves out of the image, are left out.
     pub fn targets(&self, annotations: &[Annotation], config: &ClipConfig) -> Vec<Target> {
         let (w, h) = (f64::from(self.source.0), f64::from(self.source.1));
         let we = f64::from(self.extended_width);
+        let zoomed = |y: f64| self.augmentation.zoomed_row(y, self.source.1);
         let mut out = Vec::new();
         for a in annotations
             .iter()
             .filter(|a| a.visibility >= config.min_visibility)
         {
             let b = self.augmentation.apply_to_box(a.bbox, self.source.0);
-            let (top, bottom) = (b.y.max(0.0), b.bottom().min(h));
+            let (top, bottom) = (zoomed(b.y).max(0.0), zoomed(b.bottom()).min(h));
             if bottom <= top {
                 continue;
             }
@@ -327,34 +302,6 @@ impl Plan {
 /// Width after the extension: `W + round(W · extend_fraction)`.
 pub fn extended_width(config: &ClipConfig, width: u32) -> u32 {
     width + (f64::from(width) * config.extend_fraction).round() as u32
-}
-
-/// Triangle-filter taps from `src_len` source samples to `out_len` outputs; the filter widens
-/// with the down-scaling factor so shrinking averages rather than aliases. `index` maps a
-/// (possibly out-of-range) source position to a pixel.
-fn taps(src_len: u32, out_len: usize, index: impl Fn(i64) -> u32) -> Taps {
-    let scale = f64::from(src_len) / out_len as f64;
-    let radius = scale.max(1.0);
-    let mut start = Vec::with_capacity(out_len + 1);
-    let mut taps = Vec::new();
-    for o in 0..out_len {
-        start.push(taps.len());
-        let centre = (o as f64 + 0.5) * scale;
-        let first = (centre - radius - 0.5).floor() as i64;
-        let last = (centre + radius - 0.5).ceil() as i64;
-        let weights: Vec<(i64, f64)> = (first..=last)
-            .map(|j| (j, 1.0 - ((j as f64 + 0.5 - centre) / radius).abs()))
-            .filter(|&(_, wt)| wt > 1e-9)
-            .collect();
-        let sum: f64 = weights.iter().map(|w| w.1).sum();
-        taps.extend(
-            weights
-                .into_iter()
-                .map(|(j, wt)| (index(j), (wt / sum) as f32)),
-        );
-    }
-    start.push(taps.len());
-    Taps { start, taps }
 }
 
 #[cfg(test)]
