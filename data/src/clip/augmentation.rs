@@ -181,3 +181,73 @@ fn cutouts(rng: &mut Rng, config: &AugmentConfig) -> [Option<Cutout>; MAX_CUTOUT
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every augmentation of the full preset in every clip.
+    fn always() -> AugmentConfig {
+        AugmentConfig {
+            zoom_prob: 1.0,
+            blur_prob: 1.0,
+            motion_blur_prob: 1.0,
+            noise_prob: 1.0,
+            jpeg_prob: 1.0,
+            cutout_prob: 1.0,
+            ..AugmentConfig::full()
+        }
+    }
+
+    #[test]
+    fn the_further_draws_leave_the_light_ones_and_the_generator_as_they_were() {
+        for seed in 0..50 {
+            let (mut a, mut b) = (Rng::new(seed), Rng::new(seed));
+            let light = Augmentation::sample(&mut a, &AugmentConfig::default());
+            let full = Augmentation::sample(&mut b, &always());
+            assert_eq!(a, b, "the generator moved on alike");
+            let first_three = |x: &Augmentation| Augmentation {
+                roll: x.roll,
+                flip: x.flip,
+                brightness: x.brightness,
+                contrast: x.contrast,
+                saturation: x.saturation,
+                ..Augmentation::IDENTITY
+            };
+            assert_eq!(first_three(&full), first_three(&light));
+            assert_eq!(
+                Augmentation {
+                    noise_seed: 0,
+                    ..light
+                },
+                first_three(&light),
+                "nothing else in the light preset"
+            );
+        }
+    }
+
+    #[test]
+    fn draws_lie_in_their_ranges() {
+        let config = always();
+        let mut rng = Rng::new(3);
+        for _ in 0..200 {
+            let a = Augmentation::sample(&mut rng, &config);
+            assert!(config.zoom.contains(&a.zoom) && (0.0..1.0).contains(&a.zoom_offset));
+            assert!((0.0..=1.5).contains(&a.blur_sigma) && (1.0..=7.0).contains(&a.motion_blur));
+            assert!((0.0..=8.0).contains(&a.noise_sigma));
+            assert!(
+                a.jpeg_quality
+                    .is_some_and(|q| config.jpeg_quality.contains(&q))
+            );
+            let cuts: Vec<&Cutout> = a.cutouts.iter().flatten().collect();
+            assert!((1..=4).contains(&cuts.len()));
+            for c in cuts {
+                assert!((0.02..=0.12).contains(&c.w) && (0.02..=0.12).contains(&c.h));
+                assert!(c.y >= 0.0 && c.y + c.h <= 1.0 + 1e-6 && (0.0..1.0).contains(&c.x));
+            }
+            assert!(a.has_image_effects());
+        }
+        let light = Augmentation::sample(&mut rng, &AugmentConfig::default());
+        assert!(!light.has_image_effects() && light.jpeg_quality.is_none() && light.zoom == 1.0);
+    }
+}

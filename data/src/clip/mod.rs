@@ -267,6 +267,12 @@ mod tests {
     fn presets_are_valid() {
         ClipConfig::small().validate().unwrap();
         ClipConfig::paper().validate().unwrap();
+        ClipConfig {
+            augment: AugmentConfig::full(),
+            ..ClipConfig::small()
+        }
+        .validate()
+        .unwrap();
         assert_eq!(extended_width(&ClipConfig::paper(), 3760), 4160);
         let bad = ClipConfig {
             skip_prob: 2.0,
@@ -306,6 +312,48 @@ mod tests {
         }
         let total: usize = clip.frames.iter().map(|f| f.targets.len()).sum();
         assert!(total > 0);
+    }
+
+    #[test]
+    fn a_clip_with_every_augmentation_is_the_same_when_built_again() {
+        let synth = SynthConfig {
+            width: 128,
+            height: 32,
+            frames: 10,
+            ..SynthConfig::default()
+        };
+        let seq = SynthSequence::new(&synth, 2, "s")
+            .unwrap()
+            .into_sequence()
+            .unwrap();
+        let config = ClipConfig {
+            input_height: 32,
+            input_width: 144,
+            clip_len: 3,
+            augment: AugmentConfig {
+                zoom_prob: 1.0,
+                blur_prob: 1.0,
+                motion_blur_prob: 1.0,
+                noise_prob: 1.0,
+                jpeg_prob: 1.0,
+                cutout_prob: 1.0,
+                ..AugmentConfig::full()
+            },
+            ..ClipConfig::small()
+        };
+        config.validate().unwrap();
+        let sampler = ClipSampler::new(&config, &[seq.len()]).unwrap();
+        let spec = sampler.clip(5, &config.augment);
+        assert!(spec.augmentation.jpeg_quality.is_some() && spec.augmentation.zoom != 1.0);
+        let sequences = std::slice::from_ref(&seq);
+        let clip = build_clip(sequences, &spec, &config).unwrap();
+        assert_eq!(clip, build_clip(sequences, &spec, &config).unwrap());
+        for f in &clip.frames {
+            assert!(f.image.iter().all(|v| v.is_finite() && v.abs() < 3.0));
+            for t in &f.targets {
+                assert!(t.cxcywh.iter().all(|v| (0.0..=1.0).contains(v)), "{t:?}");
+            }
+        }
     }
 
     #[test]

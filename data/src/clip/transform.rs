@@ -307,6 +307,7 @@ pub fn extended_width(config: &ClipConfig, width: u32) -> u32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::clip::Cutout;
     use image::Rgb;
 
     fn config(h: usize, w: usize, fraction: f64) -> ClipConfig {
@@ -386,10 +387,9 @@ mod tests {
         assert_eq!(plan.targets(&[ann(40.0, 4.0)], &c).len(), 1);
     }
 
-    #[test]
-    fn augmented_targets_cover_the_object() {
-        // A red object crossing the seam; after roll, flip, extension and resize its pixels
-        // lie inside the target boxes, and the boxes are mostly red.
+    /// A red object crossing the seam, rows 2–6 of a 64×16 panorama: under `aug`, after the
+    /// extension and resize, its pixels lie inside the target boxes.
+    fn assert_object_inside_targets(aug: Augmentation) {
         let (w, h) = (64u32, 16u32);
         let object = ann(58.0, 10.0);
         let img = RgbImage::from_fn(w, h, |x, y| {
@@ -400,6 +400,36 @@ mod tests {
                 Rgb([0, 0, 255])
             }
         });
+        let c = config(16, 36, 0.125);
+        let plan = Plan::new(&c, w, h, aug).unwrap();
+        let out = plan.image(&img).unwrap();
+        let targets = plan.targets(&[object], &c);
+        let (ow, oh) = (36usize, 16usize);
+        for y in 0..oh {
+            for x in 0..ow {
+                let r = out[y * ow + x] * IMAGENET_STD[0] + IMAGENET_MEAN[0];
+                let inside = targets.iter().any(|t| {
+                    let (cx, cy, tw, th) = (
+                        t.cxcywh[0] * ow as f32,
+                        t.cxcywh[1] * oh as f32,
+                        t.cxcywh[2] * ow as f32,
+                        t.cxcywh[3] * oh as f32,
+                    );
+                    let (fx, fy) = (x as f32 + 0.5, y as f32 + 0.5);
+                    (fx - cx).abs() <= 0.5 * tw + 1.0 && (fy - cy).abs() <= 0.5 * th + 0.5
+                });
+                assert!(
+                    r < 40.0 || inside,
+                    "{aug:?}: red at ({x},{y}) outside {targets:?}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn augmented_targets_cover_the_object() {
+        // After roll, flip, extension and resize the object's pixels lie inside the target
+        // boxes.
         for aug in [
             Augmentation::IDENTITY,
             Augmentation {
@@ -412,30 +442,7 @@ mod tests {
                 ..Augmentation::IDENTITY
             },
         ] {
-            let c = config(16, 36, 0.125);
-            let plan = Plan::new(&c, w, h, aug).unwrap();
-            let out = plan.image(&img).unwrap();
-            let targets = plan.targets(&[object], &c);
-            let (ow, oh) = (36usize, 16usize);
-            for y in 0..oh {
-                for x in 0..ow {
-                    let r = out[y * ow + x] * IMAGENET_STD[0] + IMAGENET_MEAN[0];
-                    let inside = targets.iter().any(|t| {
-                        let (cx, cy, tw, th) = (
-                            t.cxcywh[0] * ow as f32,
-                            t.cxcywh[1] * oh as f32,
-                            t.cxcywh[2] * ow as f32,
-                            t.cxcywh[3] * oh as f32,
-                        );
-                        let (fx, fy) = (x as f32 + 0.5, y as f32 + 0.5);
-                        (fx - cx).abs() <= 0.5 * tw + 1.0 && (fy - cy).abs() <= 0.5 * th + 0.5
-                    });
-                    assert!(
-                        r < 40.0 || inside,
-                        "{aug:?}: red at ({x},{y}) outside {targets:?}"
-                    );
-                }
-            }
+            assert_object_inside_targets(aug);
         }
     }
 
@@ -540,5 +547,260 @@ mod tests {
         let b = a.apply_to_box(BBox::new(10.0, 0.0, 5.0, 1.0), 100);
         // Mirror: 100 − 10 − 5 = 85, then roll 30 → 55.
         assert!((b.x - 55.0).abs() < 1e-12 && b.w == 5.0);
+    }
+
+    /// `out` (normalised CHW) back on the 0–255 scale.
+    fn to_255(out: &[f32], plane: usize) -> Vec<f32> {
+        out.iter()
+            .enumerate()
+            .map(|(i, v)| v * IMAGENET_STD[i / plane] + IMAGENET_MEAN[i / plane])
+            .collect()
+    }
+
+    /// A grey panorama with a brighter stripe, 64×16.
+    fn striped() -> RgbImage {
+        RgbImage::from_fn(64, 16, |x, y| {
+            if (20..30).contains(&x) || y == 9 {
+                Rgb([200, 180, 40])
+            } else {
+                Rgb([90, 100, 110])
+            }
+        })
+    }
+
+    #[test]
+    fn vertical_zoom_maps_boxes_through_the_same_rows() {
+        // 40 rows; zoom 2 at the middle shows rows 10..30 over the full height.
+        let c = config(20, 100, 0.0);
+        let zoom_in = Augmentation {
+            zoom: 2.0,
+            zoom_offset: 0.5,
+            ..Augmentation::IDENTITY
+        };
+        let plan = Plan::new(&c, 100, 40, zoom_in).unwrap();
+        let rows = |y: f64, h: f64| {
+            let a = Annotation {
+                id: 1,
+                bbox: BBox::new(40.0, y, 5.0, h),
+                visibility: 0.7,
+            };
+            plan.targets(&[a], &c)
+                .iter()
+                .map(|t| {
+                    (
+                        t.cxcywh[1] - 0.5 * t.cxcywh[3],
+                        t.cxcywh[1] + 0.5 * t.cxcywh[3],
+                    )
+                })
+                .collect::<Vec<_>>()
+        };
+        let close = |got: Vec<(f32, f32)>, want: (f32, f32)| {
+            assert_eq!(got.len(), 1, "{got:?}");
+            assert!((got[0].0 - want.0).abs() < 1e-6 && (got[0].1 - want.1).abs() < 1e-6);
+        };
+        close(rows(10.0, 10.0), (0.0, 0.5));
+        close(rows(25.0, 10.0), (0.75, 1.0)); // clipped at the bottom
+        assert!(rows(32.0, 6.0).is_empty(), "below the rows shown");
+        assert!(rows(2.0, 6.0).is_empty(), "above the rows shown");
+        let in_view = Annotation {
+            bbox: BBox::new(40.0, 12.0, 5.0, 4.0),
+            ..ann(0.0, 0.0)
+        };
+        let t = plan.targets(&[in_view], &c);
+        assert_eq!(
+            (t[0].visibility, t[0].cxcywh[0]),
+            (1.0, 0.425),
+            "x untouched"
+        );
+        // Zoom 0.8 from the top: 50 rows, so row y lands at 0.8·y and the bottom is padded.
+        let zoom_out = Augmentation {
+            zoom: 0.8,
+            ..Augmentation::IDENTITY
+        };
+        let plan = Plan::new(&c, 100, 40, zoom_out).unwrap();
+        let t = plan.targets(&[ann(40.0, 5.0)], &c);
+        let (cy, th) = (t[0].cxcywh[1], t[0].cxcywh[3]);
+        assert!((cy - 0.8 * 4.0 / 40.0).abs() < 1e-6 && (th - 0.8 * 4.0 / 40.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn zoomed_targets_cover_the_object() {
+        for aug in [
+            Augmentation {
+                zoom: 1.3,
+                ..Augmentation::IDENTITY
+            },
+            Augmentation {
+                zoom: 1.25,
+                zoom_offset: 0.3,
+                roll: 20.0 / 64.0,
+                flip: true,
+                ..Augmentation::IDENTITY
+            },
+            Augmentation {
+                zoom: 0.8,
+                zoom_offset: 1.0,
+                roll: 5.0 / 64.0,
+                ..Augmentation::IDENTITY
+            },
+        ] {
+            assert_object_inside_targets(aug);
+        }
+    }
+
+    #[test]
+    fn the_whole_image_path_matches_the_one_pass_path() {
+        // An empty cut-out sends the frame through the path for blur, noise and cut-out without
+        // changing anything: the values must be the one-pass path's, bit for bit.
+        let c = config(12, 40, 0.125);
+        let light = Augmentation {
+            roll: 0.3,
+            flip: true,
+            brightness: 1.1,
+            contrast: 0.9,
+            saturation: 1.2,
+            ..Augmentation::IDENTITY
+        };
+        let mut empty = light;
+        empty.cutouts[0] = Some(Cutout {
+            x: 0.5,
+            y: 0.5,
+            w: 0.0,
+            h: 0.0,
+            colour: [0; 3],
+        });
+        let image = striped();
+        let one_pass = Plan::new(&c, 64, 16, light).unwrap().image(&image).unwrap();
+        let whole = Plan::new(&c, 64, 16, empty).unwrap().image(&image).unwrap();
+        assert_eq!(one_pass, whole);
+    }
+
+    #[test]
+    fn blur_in_the_plan_spreads_a_point_and_keeps_its_intensity() {
+        let c = config(16, 32, 0.0);
+        let mut image = RgbImage::new(32, 16);
+        image.put_pixel(12, 8, Rgb([255, 255, 255]));
+        let total = |aug: Augmentation| {
+            let out = Plan::new(&c, 32, 16, aug).unwrap().image(&image).unwrap();
+            let red = to_255(&out[..16 * 32], 16 * 32);
+            (red.iter().sum::<f32>(), red[8 * 32 + 12])
+        };
+        let (sharp, peak) = total(Augmentation::IDENTITY);
+        let (blurred, spread) = total(Augmentation {
+            blur_sigma: 1.0,
+            motion_blur: 3.0,
+            ..Augmentation::IDENTITY
+        });
+        assert!(
+            (sharp - 255.0).abs() < 0.1 && (blurred - sharp).abs() < 0.5,
+            "{blurred}"
+        );
+        assert!(peak > 254.0 && spread < 0.5 * peak, "{spread}");
+    }
+
+    #[test]
+    fn noise_has_its_spread_differs_per_frame_and_repeats() {
+        let c = config(32, 64, 0.0);
+        let grey = RgbImage::from_pixel(64, 32, Rgb([100, 120, 140]));
+        let noisy = Augmentation {
+            noise_sigma: 6.0,
+            noise_seed: 42,
+            ..Augmentation::IDENTITY
+        };
+        let plan = Plan::new(&c, 64, 32, noisy).unwrap();
+        let plane = 32 * 64;
+        let clean = to_255(
+            &Plan::new(&c, 64, 32, Augmentation::IDENTITY)
+                .unwrap()
+                .image(&grey)
+                .unwrap(),
+            plane,
+        );
+        let frame3 = to_255(&plan.frame_image(&grey, 3).unwrap(), plane);
+        let d: Vec<f64> = frame3
+            .iter()
+            .zip(&clean)
+            .map(|(a, b)| f64::from(a - b))
+            .collect();
+        let mean = d.iter().sum::<f64>() / d.len() as f64;
+        let std = (d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / d.len() as f64).sqrt();
+        assert!(
+            mean.abs() < 0.3 && (std - 6.0).abs() < 0.3,
+            "mean {mean}, std {std}"
+        );
+        assert_eq!(
+            plan.frame_image(&grey, 3).unwrap(),
+            plan.frame_image(&grey, 3).unwrap()
+        );
+        assert_ne!(
+            plan.frame_image(&grey, 3).unwrap(),
+            plan.frame_image(&grey, 4).unwrap()
+        );
+    }
+
+    #[test]
+    fn jpeg_reencoding_changes_the_input_but_not_its_mean_colour() {
+        let c = config(16, 64, 0.0);
+        let image = striped();
+        let jpeg = Augmentation {
+            jpeg_quality: Some(30),
+            ..Augmentation::IDENTITY
+        };
+        let plane = 16 * 64;
+        let clean = to_255(
+            &Plan::new(&c, 64, 16, Augmentation::IDENTITY)
+                .unwrap()
+                .image(&image)
+                .unwrap(),
+            plane,
+        );
+        let coded = to_255(
+            &Plan::new(&c, 64, 16, jpeg).unwrap().image(&image).unwrap(),
+            plane,
+        );
+        assert!(clean.iter().zip(&coded).any(|(a, b)| (a - b).abs() > 5.0));
+        for ch in 0..3 {
+            let mean =
+                |v: &[f32]| v[ch * plane..(ch + 1) * plane].iter().sum::<f32>() / plane as f32;
+            assert!((mean(&clean) - mean(&coded)).abs() < 3.0, "channel {ch}");
+        }
+    }
+
+    #[test]
+    fn cutout_paints_only_its_rectangle_and_keeps_the_targets() {
+        let c = config(16, 72, 0.125);
+        let image = striped();
+        let mut cut = Augmentation::IDENTITY;
+        cut.cutouts[0] = Some(Cutout {
+            x: 0.25,
+            y: 0.25,
+            w: 0.25,
+            h: 0.5,
+            colour: [10, 200, 30],
+        });
+        let (plain, covered) = (
+            Plan::new(&c, 64, 16, Augmentation::IDENTITY).unwrap(),
+            Plan::new(&c, 64, 16, cut).unwrap(),
+        );
+        let objects = [ann(10.0, 30.0), ann(60.0, 8.0)];
+        assert_eq!(plain.targets(&objects, &c), covered.targets(&objects, &c));
+        let plane = 16 * 72;
+        let before = to_255(&plain.image(&image).unwrap(), plane);
+        let after = to_255(&covered.image(&image).unwrap(), plane);
+        // The panorama is 64 of the 72 output columns: the rectangle is columns 16..32 and
+        // rows 4..12.
+        for ch in 0..3 {
+            for y in 0..16 {
+                for x in 0..72 {
+                    let i = ch * plane + y * 72 + x;
+                    if (4..12).contains(&y) && (16..32).contains(&x) {
+                        let want = f32::from([10u8, 200, 30][ch]);
+                        assert!((after[i] - want).abs() < 1e-3, "({x},{y}) {}", after[i]);
+                    } else {
+                        assert_eq!(after[i], before[i], "({x},{y}) outside the rectangle");
+                    }
+                }
+            }
+        }
     }
 }
