@@ -5,6 +5,17 @@
 //! preparation without augmentation for one frame ([`prepare_frame`]) or a whole sequence in
 //! order ([`FrameStream`]).
 //!
+//! # Augmentation
+//! [`AugmentConfig`] has three presets, named by [`AugmentLevel`]: none; light, the default
+//! (360° roll, mirror, brightness, contrast and saturation); and full, which adds what a
+//! synthetic generator does not vary, each in some of the clips: a vertical zoom that keeps the
+//! 360° whole (boxes follow it; those it moves out of view are dropped), Gaussian and horizontal
+//! motion blur, sensor noise, JPEG re-encoding and cut-out rectangles (boxes unchanged: the
+//! person behind one is still there). An [`Augmentation`] is drawn once per clip and applied to
+//! every frame alike, so tracking through the clip stays consistent; only the noise changes from
+//! frame to frame, drawn from the clip's draw and the frame's number. The order of the steps is
+//! in `transform.rs`.
+//!
 //! The output is plain `f32` CHW buffers and targets, so this crate does not depend on Burn.
 //!
 //! # Extension and targets

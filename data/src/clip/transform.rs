@@ -125,6 +125,10 @@ impl Plan {
             let m = format!("cannot resample {width}x{height} images to {out_w}x{out_h}");
             return Err(DataError::invalid("clip pipeline", m));
         }
+        if !(augmentation.zoom.is_finite() && augmentation.zoom > 0.0) {
+            let m = format!("zoom {} is not a positive number", augmentation.zoom);
+            return Err(DataError::invalid("clip pipeline", m));
+        }
         let extended_width = extended_width(config, width);
         let columns = resampling(f64::from(extended_width), 0.0, out_w, |j| {
             augmentation.source_column(j, width)
@@ -475,6 +479,16 @@ mod tests {
     fn size_mismatches_are_errors() {
         let c = config(4, 8, 0.0);
         assert!(Plan::new(&c, 0, 4, Augmentation::IDENTITY).is_err());
+        let flat = Augmentation {
+            zoom: 0.0,
+            ..Augmentation::IDENTITY
+        };
+        assert!(
+            Plan::new(&c, 8, 4, flat)
+                .unwrap_err()
+                .to_string()
+                .contains("zoom")
+        );
         let plan = Plan::new(&c, 8, 4, Augmentation::IDENTITY).unwrap();
         assert!(
             plan.image(&RgbImage::new(9, 4))
