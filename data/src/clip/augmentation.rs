@@ -85,14 +85,16 @@ impl Augmentation {
             Some(zoom) => (zoom, rng.unit()),
             None => (1.0, 0.0),
         };
-        let noise_sigma = maybe(rng, config.noise_prob, &config.noise_sigma).unwrap_or(0.0) as f32;
+        let blur_sigma = maybe(rng, config.blur_prob, &config.blur_sigma).unwrap_or(0.0);
+        let motion_blur =
+            maybe(rng, config.motion_blur_prob, &config.motion_blur_length).unwrap_or(0.0);
+        let noise_sigma = maybe(rng, config.noise_prob, &config.noise_sigma).unwrap_or(0.0);
         Self {
             zoom,
             zoom_offset,
-            blur_sigma: maybe(rng, config.blur_prob, &config.blur_sigma).unwrap_or(0.0) as f32,
-            motion_blur: maybe(rng, config.motion_blur_prob, &config.motion_blur_length)
-                .unwrap_or(0.0) as f32,
-            noise_sigma,
+            blur_sigma: blur_sigma as f32,
+            motion_blur: motion_blur as f32,
+            noise_sigma: noise_sigma as f32,
             noise_seed: if noise_sigma > 0.0 { rng.next_u64() } else { 0 },
             jpeg_quality: rng.chance(config.jpeg_prob).then(|| {
                 let (lo, hi) = (*config.jpeg_quality.start(), *config.jpeg_quality.end());

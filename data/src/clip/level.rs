@@ -11,11 +11,12 @@ use serde::{Deserialize, Serialize, Serializer};
 use super::AugmentConfig;
 
 /// A preset of [`AugmentConfig`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
 pub enum AugmentLevel {
     /// No augmentation ([`AugmentConfig::none`]).
     Off,
-    /// Roll, mirror and colour jitter ([`AugmentConfig::default`]).
+    /// Roll, mirror and colour jitter ([`AugmentConfig::default`]), the default.
+    #[default]
     Light,
     /// Light, plus zoom, blur, noise, JPEG and cut-out ([`AugmentConfig::full`]).
     Full,
@@ -115,6 +116,7 @@ mod tests {
         assert_eq!(AugmentLevel::Light.config(), AugmentConfig::default());
         assert_eq!(AugmentLevel::Off.config(), AugmentConfig::none());
         assert_eq!(AugmentLevel::Full.config(), AugmentConfig::full());
+        assert_eq!(AugmentLevel::default().config(), AugmentConfig::default());
     }
 
     #[test]
