@@ -5,6 +5,17 @@
 //! preparation without augmentation for one frame ([`prepare_frame`]) or a whole sequence in
 //! order ([`FrameStream`]).
 //!
+//! # Augmentation
+//! [`AugmentConfig`] has three presets, named by [`AugmentLevel`]: none; light, the default
+//! (360° roll, mirror, brightness, contrast and saturation); and full, which adds what a
+//! synthetic generator does not vary, each in some of the clips: a vertical zoom that keeps the
+//! 360° whole (boxes follow it; those it moves out of view are dropped), Gaussian and horizontal
+//! motion blur, sensor noise, JPEG re-encoding and cut-out rectangles (boxes unchanged: the
+//! person behind one is still there). An [`Augmentation`] is drawn once per clip and applied to
+//! every frame alike, so tracking through the clip stays consistent; only the noise changes from
+//! frame to frame, drawn from the clip's draw and the frame's number. The order of the steps is
+//! in `transform.rs`.
+//!
 //! The output is plain `f32` CHW buffers and targets, so this crate does not depend on Burn.
 //!
 //! # Extension and targets
@@ -16,16 +27,28 @@
 //! the extension), all under the box's own identity and marked [`Target::is_clone`]. Boxes are
 //! `[cx, cy, w, h]` normalised by `W'` and the height.
 
+mod augment_config;
+mod augmentation;
+mod blur;
+mod cutout;
+mod jpeg;
+mod level;
 mod loader;
+mod noise;
 mod sampler;
 mod stream;
+mod taps;
 mod transform;
 
+pub use augment_config::AugmentConfig;
+pub use augmentation::{Augmentation, MAX_CUTOUTS};
+pub use cutout::Cutout;
+pub use level::AugmentLevel;
 pub use loader::{ClipLoader, LoaderStats};
 pub use sampler::WalkPlace;
 pub(crate) use sampler::{ClipSampler, ClipSpec};
 pub use stream::FrameStream;
-pub use transform::{Augmentation, ClipFrame, Plan, Target, extended_width};
+pub use transform::{ClipFrame, Plan, Target, extended_width};
 
 use image::RgbImage;
 
@@ -34,46 +57,6 @@ use crate::sequence::{Annotation, Frame, Sequence};
 
 /// JRDB's extension: 400 extra columns on a 3760-wide panorama (the reference code's 4160).
 pub const JRDB_EXTEND_FRACTION: f64 = 400.0 / 3760.0;
-
-/// Per-clip augmentation settings.
-#[derive(Debug, Clone, PartialEq)]
-pub struct AugmentConfig {
-    /// Rotate the panorama by a random number of columns (a change of heading; boxes wrap).
-    pub roll: bool,
-    /// Probability of a left–right mirror.
-    pub flip_prob: f64,
-    /// Brightness, contrast and saturation are scaled by `1 ± amount` (uniform).
-    pub brightness: f32,
-    /// See `brightness`.
-    pub contrast: f32,
-    /// See `brightness`.
-    pub saturation: f32,
-}
-
-impl Default for AugmentConfig {
-    fn default() -> Self {
-        Self {
-            roll: true,
-            flip_prob: 0.5,
-            brightness: 0.2,
-            contrast: 0.2,
-            saturation: 0.2,
-        }
-    }
-}
-
-impl AugmentConfig {
-    /// No augmentation (validation, inference, the reference code's setting).
-    pub fn none() -> Self {
-        Self {
-            roll: false,
-            flip_prob: 0.0,
-            brightness: 0.0,
-            contrast: 0.0,
-            saturation: 0.0,
-        }
-    }
-}
 
 /// Settings of the clip pipeline.
 #[derive(Debug, Clone, PartialEq)]
@@ -179,10 +162,6 @@ impl ClipConfig {
                 "minimum piece width must be finite",
             ),
             (
-                (0.0..=1.0).contains(&self.augment.flip_prob),
-                "flip probability must be in [0, 1]",
-            ),
-            (
                 self.workers >= 1 && self.queue >= 1,
                 "workers and queue must be at least 1",
             ),
@@ -190,7 +169,8 @@ impl ClipConfig {
         checks
             .iter()
             .find(|(ok, _)| !ok)
-            .map_or(Ok(()), |(_, m)| Err((*m).to_string()))
+            .map_or(Ok(()), |(_, m)| Err((*m).to_string()))?;
+        self.augment.validate()
     }
 }
 
@@ -282,7 +262,7 @@ pub(crate) fn prepare(
 ) -> Result<ClipFrame> {
     let image = sequence.load_frame(frame)?;
     Ok(ClipFrame {
-        image: plan.image(&image)?,
+        image: plan.frame_image(&image, u64::from(frame.number))?,
         targets: plan.targets(&frame.annotations, config),
         number: frame.number,
         timestamp: frame.timestamp,
@@ -298,6 +278,12 @@ mod tests {
     fn presets_are_valid() {
         ClipConfig::small().validate().unwrap();
         ClipConfig::paper().validate().unwrap();
+        ClipConfig {
+            augment: AugmentConfig::full(),
+            ..ClipConfig::small()
+        }
+        .validate()
+        .unwrap();
         assert_eq!(extended_width(&ClipConfig::paper(), 3760), 4160);
         let bad = ClipConfig {
             skip_prob: 2.0,
@@ -337,6 +323,48 @@ mod tests {
         }
         let total: usize = clip.frames.iter().map(|f| f.targets.len()).sum();
         assert!(total > 0);
+    }
+
+    #[test]
+    fn a_clip_with_every_augmentation_is_the_same_when_built_again() {
+        let synth = SynthConfig {
+            width: 128,
+            height: 32,
+            frames: 10,
+            ..SynthConfig::default()
+        };
+        let seq = SynthSequence::new(&synth, 2, "s")
+            .unwrap()
+            .into_sequence()
+            .unwrap();
+        let config = ClipConfig {
+            input_height: 32,
+            input_width: 144,
+            clip_len: 3,
+            augment: AugmentConfig {
+                zoom_prob: 1.0,
+                blur_prob: 1.0,
+                motion_blur_prob: 1.0,
+                noise_prob: 1.0,
+                jpeg_prob: 1.0,
+                cutout_prob: 1.0,
+                ..AugmentConfig::full()
+            },
+            ..ClipConfig::small()
+        };
+        config.validate().unwrap();
+        let sampler = ClipSampler::new(&config, &[seq.len()]).unwrap();
+        let spec = sampler.clip(5, &config.augment);
+        assert!(spec.augmentation.jpeg_quality.is_some() && spec.augmentation.zoom != 1.0);
+        let sequences = std::slice::from_ref(&seq);
+        let clip = build_clip(sequences, &spec, &config).unwrap();
+        assert_eq!(clip, build_clip(sequences, &spec, &config).unwrap());
+        for f in &clip.frames {
+            assert!(f.image.iter().all(|v| v.is_finite() && v.abs() < 3.0));
+            for t in &f.targets {
+                assert!(t.cxcywh.iter().all(|v| (0.0..=1.0).contains(v)), "{t:?}");
+            }
+        }
     }
 
     #[test]
