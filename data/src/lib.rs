@@ -14,6 +14,7 @@ pub mod durable;
 mod error;
 pub mod format;
 mod geometry;
+mod jpeg;
 mod preview;
 pub mod rng;
 pub mod sequence;

@@ -13,13 +13,13 @@ use burn::tensor::activation::sigmoid;
 use image::RgbImage;
 use omnitrack_data::BBox;
 use omnitrack_data::clip::{AugmentConfig, ClipConfig, prepare_frame};
-use omnitrack_model::{Carried, FeedbackEntry, FeedbackLoop};
-use omnitrack_model::host;
 use omnitrack_model::TrackQueries;
-use omnitrack_model::{FrameInput, FrameOutput, OmniTrack, OmniTrackConfig};
-use omnitrack_model::ops::TrackerBackend;
-use omnitrack_model::{RecordHashes, check_record_file};
 use omnitrack_model::decode_fitting_record;
+use omnitrack_model::host;
+use omnitrack_model::ops::TrackerBackend;
+use omnitrack_model::{Carried, FeedbackEntry, FeedbackLoop};
+use omnitrack_model::{FrameInput, FrameOutput, OmniTrack, OmniTrackConfig};
+use omnitrack_model::{RecordHashes, check_record_file};
 use serde::Deserialize;
 
 use crate::error::{InferError, Result};
@@ -343,8 +343,8 @@ mod tests {
     use super::*;
     use burn::backend::NdArray;
     use burn::record::{FullPrecisionSettings, NamedMpkBytesRecorder, Recorder};
-    use omnitrack_model::on_record_stack;
     use omnitrack_model::Preset;
+    use omnitrack_model::on_record_stack;
 
     #[test]
     fn without_flexitrack_every_live_tracklet_still_gets_a_track_output() {

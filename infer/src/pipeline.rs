@@ -315,11 +315,14 @@ mod tests {
     use omnitrack_eval::{Format as EvalFormat, Options, evaluate_dirs};
     use std::sync::Arc;
 
+    /// The classic world: these tests pin the pipeline's behaviour on a scene whose people
+    /// walk alone, not the tracker's on pairs walking side by side.
     fn config() -> SynthConfig {
         SynthConfig {
             width: 256,
             height: 64,
             frames: 40,
+            style: synth::StyleChoice::Classic,
             ..SynthConfig::default()
         }
     }

@@ -115,7 +115,12 @@ fn measure<B: BilinearSamplingBackend>(
                 go.clone().into_primitive().tensor(),
             ));
         } else {
-            drop(reference::backward(value.clone(), loc.clone(), &c.levels, go.clone()));
+            drop(reference::backward(
+                value.clone(),
+                loc.clone(),
+                &c.levels,
+                go.clone(),
+            ));
         }
         sync::<B>(dev);
         (fwd, t1.elapsed())
@@ -171,7 +176,9 @@ fn main() {
         "flex" => bench::<burn::backend::Flex>("Flex", false, small, iters),
         #[cfg(feature = "wgpu")]
         "wgpu" => {
-            if let Err(e) = omnitrack_model::device::probe::<burn::backend::Wgpu>("wgpu", &Default::default()) {
+            if let Err(e) =
+                omnitrack_model::device::probe::<burn::backend::Wgpu>("wgpu", &Default::default())
+            {
                 eprintln!("bilinear_sampling bench: {e}");
                 std::process::exit(1);
             }
@@ -179,14 +186,18 @@ fn main() {
         }
         #[cfg(feature = "cuda")]
         "cuda" => {
-            if let Err(e) = omnitrack_model::device::probe::<burn::backend::Cuda>("cuda", &Default::default()) {
+            if let Err(e) =
+                omnitrack_model::device::probe::<burn::backend::Cuda>("cuda", &Default::default())
+            {
                 eprintln!("bilinear_sampling bench: {e}");
                 std::process::exit(1);
             }
             bench::<burn::backend::Cuda>("cuda", true, small, iters)
         }
         other => {
-            eprintln!("bilinear_sampling bench: --backend {other}: not built in (flex, or wgpu/cuda with that cargo feature)");
+            eprintln!(
+                "bilinear_sampling bench: --backend {other}: not built in (flex, or wgpu/cuda with that cargo feature)"
+            );
             std::process::exit(1);
         }
     }

@@ -307,7 +307,10 @@ mod gpu {
         let fwd = t0.elapsed();
         let t1 = Instant::now();
         let g: ScanInputs<_> = if kernel {
-            B::selective_scan_backward(i.clone().into_primitives(), gy.clone().into_primitive().tensor())
+            B::selective_scan_backward(
+                i.clone().into_primitives(),
+                gy.clone().into_primitive().tensor(),
+            )
         } else {
             reference::backward_composed::<B>(
                 i.clone().into_primitives(),
@@ -358,7 +361,10 @@ mod gpu {
         sync::<G<R, BT>>(dev);
         G::<R, BT>::memory_cleanup(dev);
         let before = client.memory_usage().map(|m| m.bytes_reserved).unwrap_or(0);
-        let (inputs, g) = (i.clone().into_primitives(), gy.clone().into_primitive().tensor());
+        let (inputs, g) = (
+            i.clone().into_primitives(),
+            gy.clone().into_primitive().tensor(),
+        );
         let grads = if kernel {
             G::<R, BT>::selective_scan_backward(inputs, g)
         } else {
@@ -373,11 +379,23 @@ mod gpu {
     pub fn run<R: CubeRuntime, BT: BoolElement>(name: &str, args: &Args) -> Result<(), String> {
         type G<R, BT> = CubeBackend<R, f32, i32, BT>;
         let dev = R::Device::default();
-        omnitrack_model::device::probe::<G<R, BT>>(if name == "cuda" { "cuda" } else { "wgpu" }, &dev)
-            .map_err(|e| e.to_string())?;
-        println!("selective scan on {name} ({:?}): CubeCL kernels against the composed path", dev);
+        omnitrack_model::device::probe::<G<R, BT>>(
+            if name == "cuda" { "cuda" } else { "wgpu" },
+            &dev,
+        )
+        .map_err(|e| e.to_string())?;
+        println!(
+            "selective scan on {name} ({:?}): CubeCL kernels against the composed path",
+            dev
+        );
         for (label, s) in &args.shapes {
-            let iters = if args.iters > 0 { args.iters } else if s.length > 2048 { 3 } else { 10 };
+            let iters = if args.iters > 0 {
+                args.iters
+            } else if s.length > 2048 {
+                3
+            } else {
+                10
+            };
             println!(
                 "{label}: B={} K={} D={} N={} L={} ({iters} iterations, median)",
                 s.batch, s.directions, s.channels, s.state, s.length
@@ -390,7 +408,10 @@ mod gpu {
             );
             let kernel = report("cubecl", measure(&i, &gy, true, iters, &dev));
             let mib = |b: u64| b as f64 / (1u64 << 20) as f64;
-            let (chunk, rows) = ((s.length as f64).sqrt().ceil() as usize, s.batch * s.total_channels());
+            let (chunk, rows) = (
+                (s.length as f64).sqrt().ceil() as usize,
+                s.batch * s.total_channels(),
+            );
             let padded = s.batch * s.directions * s.channels.div_ceil(32) * 32;
             let scratch = 4 * s.state * padded * (chunk + s.length.div_ceil(chunk));
             let grads = 4
@@ -409,7 +430,10 @@ mod gpu {
                     "  composed backward device memory: pool growth {:.1} MiB",
                     mib(backward_memory(&i, &gy, false, &dev))
                 );
-                println!("  CubeCL speed-up over the composed path: {:.1}x", composed / kernel);
+                println!(
+                    "  CubeCL speed-up over the composed path: {:.1}x",
+                    composed / kernel
+                );
             } else {
                 println!("  composed path skipped (L > {})", args.reference_max_len);
             }

@@ -21,7 +21,10 @@ pub struct DeviceUnavailable {
 
 /// Runs one tiny tensor operation on `device` and reads it back; a panic of the runtime
 /// (no adapter, no driver) becomes a [`DeviceUnavailable`]. The panic message is not printed.
-pub fn probe<B: Backend>(backend: &'static str, device: &B::Device) -> Result<(), DeviceUnavailable> {
+pub fn probe<B: Backend>(
+    backend: &'static str,
+    device: &B::Device,
+) -> Result<(), DeviceUnavailable> {
     use std::sync::{Arc, Mutex};
     // The runtimes panic on their own device thread first (wgpu: "No possible adapter…"), and
     // the caller then on a closed channel: keep the first message, print none.
@@ -101,7 +104,11 @@ macro_rules! host_memory {
     )*};
 }
 
-host_memory!(burn::backend::Flex, burn::backend::NdArray<f32>, burn::backend::NdArray<f64>);
+host_memory!(
+    burn::backend::Flex,
+    burn::backend::NdArray<f32>,
+    burn::backend::NdArray<f64>
+);
 
 #[cfg(test)]
 mod tests {

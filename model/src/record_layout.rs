@@ -68,8 +68,12 @@ pub fn on_record_stack<T: Send>(work: impl FnOnce() -> T + Send) -> Result<T, St
             .name("record".into())
             .stack_size(RECORD_STACK_BYTES)
             .spawn_scoped(scope, work)
-            .map_err(|e| format!("cannot start the thread that encodes or decodes the record: {e}"))?;
-        handle.join().map_err(|panic| std::panic::resume_unwind(panic))
+            .map_err(|e| {
+                format!("cannot start the thread that encodes or decodes the record: {e}")
+            })?;
+        handle
+            .join()
+            .map_err(|panic| std::panic::resume_unwind(panic))
     })
 }
 
@@ -95,7 +99,10 @@ pub fn check_record_fits<B: Backend, M: Module<B>>(
 }
 
 /// [`check_record_fits`] on the calling thread.
-fn record_fits<B: Backend, M: Module<B>>(module: &M, bytes: &[u8]) -> Result<(), RecordLayoutError> {
+fn record_fits<B: Backend, M: Module<B>>(
+    module: &M,
+    bytes: &[u8],
+) -> Result<(), RecordLayoutError> {
     let expected = NetworkRecorder::default()
         .record(module.clone().into_record(), ())
         .map_err(|e| RecordLayoutError::Unreadable(format!("{e}")))?;

@@ -7,16 +7,19 @@ use std::path::Path;
 
 use omnitrack_data::BBox;
 use omnitrack_data::format::mot::{ResultRow, write_results};
-use omnitrack_data::synth::{SynthConfig, SynthSequence, SynthSplit};
+use omnitrack_data::synth::{StyleChoice, SynthConfig, SynthSequence, SynthSplit};
 use omnitrack_eval::{Format, Options, evaluate_dirs};
 use omnitrack_infer::{Detection, FrameOutputs, ManagerConfig, Mode, TrackletManager};
 
 const FRAMES: usize = 60;
 const SEQUENCES: u32 = 2;
 
+/// The classic world, whose people walk alone: the thresholds below were set on it, and the
+/// varied worlds' pairs walking side by side are a harder scene for the same detections.
 fn synth_config() -> SynthConfig {
     SynthConfig {
         frames: FRAMES,
+        style: StyleChoice::Classic,
         ..SynthConfig::default()
     }
 }

@@ -12,10 +12,11 @@
 use std::path::Path;
 
 use burn::backend::Autodiff;
+use omnitrack_data::synth::StyleChoice;
 use omnitrack_infer::network::{GPU_BACKEND, InferBackend};
 use omnitrack_model::Preset;
-use omnitrack_train::ValidationMetrics;
-use omnitrack_train::config::{Budget, DataSource, TrainConfig};
+use omnitrack_train::ValidationReport;
+use omnitrack_train::config::{Budget, DataSource, SyntheticData, TrainConfig};
 use omnitrack_train::devices::DeviceSpec;
 use omnitrack_train::step::ClipStats;
 use omnitrack_train::trainer::{Progress, Trainer};
@@ -26,7 +27,7 @@ struct Quiet;
 
 impl Progress for Quiet {
     fn step(&mut self, _: u64, _: u64, _: &ClipStats) {}
-    fn validated(&mut self, _: u64, _: &ValidationMetrics) {}
+    fn validated(&mut self, _: u64, _: &ValidationReport) {}
     fn note(&mut self, _: &str) {}
 }
 

@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use omnitrack_data::clip::{AugmentConfig, ClipConfig, JRDB_EXTEND_FRACTION, WalkConfig};
+use omnitrack_data::clip::{AugmentLevel, ClipConfig, JRDB_EXTEND_FRACTION, WalkConfig};
 use omnitrack_data::synth::StyleChoice;
 use omnitrack_model::BatchNormMode;
 use omnitrack_model::DssmLevels;
@@ -84,8 +84,10 @@ pub struct TrainConfig {
     pub reverse_prob: f64,
     /// Columns added by the 360° extension, as a fraction of the panorama width.
     pub extend_fraction: f64,
-    /// Whether clips are augmented (roll, flip, colour).
-    pub augment: bool,
+    /// How clips are augmented: off, light (roll, flip, colour) or full (light plus zoom,
+    /// blur, motion blur, noise, JPEG and cut-out). Runs saved before levels existed stored
+    /// `true` (light) or `false` (off).
+    pub augment: AugmentLevel,
     /// The loss.
     pub criterion: CriterionConfig,
     /// Learning-rate schedule.
@@ -193,7 +195,7 @@ impl TrainConfig {
             skip_prob: 0.5,
             reverse_prob: 0.1,
             extend_fraction: JRDB_EXTEND_FRACTION,
-            augment: true,
+            augment: AugmentLevel::Full,
             criterion: CriterionConfig::default(),
             schedule: ScheduleConfig {
                 base_lr: lr,
@@ -239,11 +241,7 @@ impl TrainConfig {
             input_height: h,
             input_width: w,
             extend_fraction: self.extend_fraction,
-            augment: if self.augment {
-                AugmentConfig::default()
-            } else {
-                AugmentConfig::none()
-            },
+            augment: self.augment.config(),
             seed: self.seed,
             workers: self.workers,
             skip_bad_frames: self.skip_bad_frames,
@@ -378,5 +376,28 @@ mod tests {
                 )
             );
         }
+    }
+
+    #[test]
+    fn runs_saved_before_families_and_levels_read_as_they_trained() {
+        let state = include_str!("../../checkpoints/small-synth/state.json");
+        let json: serde_json::Value = serde_json::from_str(state).unwrap();
+        let config: TrainConfig = serde_json::from_value(json["config"].clone()).unwrap();
+        assert_eq!(config.augment, AugmentLevel::Light);
+        assert!(!config.score_train_sequence);
+        let DataSource::Synthetic(synth) = config.data else {
+            panic!("the shipped run trained on synthetic data")
+        };
+        assert_eq!((synth.heldout, synth.style), (0, StyleChoice::Classic));
+        // A new run varies its worlds, scores the held-out families and augments fully.
+        let fresh = TrainConfig::for_preset(Preset::Small);
+        let DataSource::Synthetic(synth) = fresh.data else {
+            panic!("the default is synthetic data")
+        };
+        assert_eq!((synth.heldout, synth.style), (2, StyleChoice::Random));
+        assert_eq!(fresh.augment, AugmentLevel::Full);
+        let back: TrainConfig =
+            serde_json::from_str(&serde_json::to_string(&fresh).unwrap()).unwrap();
+        assert_eq!(back.data, fresh.data);
     }
 }

@@ -94,6 +94,11 @@ impl RunData {
         SplitSize::of(&self.val.sequences)
     }
 
+    /// How much of the held-out families the run scores, when it does.
+    pub fn heldout_size(&self) -> Option<SplitSize> {
+        self.heldout.as_ref().map(|h| SplitSize::of(&h.sequences))
+    }
+
     /// The shortest training sequence as a scored set: for synthetic data written beside the
     /// validation sequences, for data on disk read from the data set's own root. `None` when
     /// nothing is validated.
@@ -244,15 +249,30 @@ fn synthetic(synth: &SyntheticData, run_dir: &Path, options: &ReadOptions) -> Re
     } = *synth;
     let config = synth_config(frames, style);
     let train_seqs = (0..train)
-        .map(|i| Ok(SynthSequence::for_split(&config, seed, SynthSplit::Train, i)?.into_sequence()?))
+        .map(|i| {
+            Ok(SynthSequence::for_split(&config, seed, SynthSplit::Train, i)?.into_sequence()?)
+        })
         .collect::<Result<Vec<_>>>()?;
     // Validation continues the training split's seeds, so it shares its families.
     let val_root = run_dir.join("val-data");
-    let (val, mut skipped) =
-        written(&config, seed, SynthSplit::Train, train..train + val, val_root, options)?;
+    let (val, mut skipped) = written(
+        &config,
+        seed,
+        SynthSplit::Train,
+        train..train + val,
+        val_root,
+        options,
+    )?;
     let heldout = if heldout > 0 {
         let root = run_dir.join("heldout-data");
-        let (set, more) = written(&config, seed, SynthSplit::Heldout, 0..heldout, root, options)?;
+        let (set, more) = written(
+            &config,
+            seed,
+            SynthSplit::Heldout,
+            0..heldout,
+            root,
+            options,
+        )?;
         skipped.merge(more);
         Some(set)
     } else {
@@ -364,7 +384,8 @@ mod tests {
     fn sizes_count_the_sequences_frames_and_boxes_of_each_side() {
         let dir = tempfile::tempdir().unwrap();
         let names = two_sequences(dir.path());
-        let data = RunData::prepare(&source(dir.path(), &names[1]), false, false, dir.path()).unwrap();
+        let data =
+            RunData::prepare(&source(dir.path(), &names[1]), false, false, dir.path()).unwrap();
         let (train, val) = (data.train_size(), data.val_size());
         assert_eq!((train.sequences, train.frames), (1, 4));
         assert_eq!(train.boxes, gt_lines(dir.path(), &names[0]));
@@ -389,7 +410,8 @@ mod tests {
             err.contains("000002.jpg") && err.contains("missing image"),
             "{err}"
         );
-        let data = RunData::prepare(&source(dir.path(), &names[1]), true, false, dir.path()).unwrap();
+        let data =
+            RunData::prepare(&source(dir.path(), &names[1]), true, false, dir.path()).unwrap();
         assert_eq!((data.train_size().frames, data.skipped.skipped), (3, 1));
     }
 
@@ -398,7 +420,8 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let names = two_sequences(dir.path());
         std::fs::write(dir.path().join(&names[0]).join("gt/gt.txt"), "").unwrap();
-        let err = RunData::prepare(&source(dir.path(), &names[1]), false, false, dir.path()).unwrap_err();
+        let err =
+            RunData::prepare(&source(dir.path(), &names[1]), false, false, dir.path()).unwrap_err();
         let msg = err.to_string();
         assert!(
             msg.contains(&dir.path().display().to_string())
@@ -407,8 +430,47 @@ mod tests {
             "{msg}"
         );
         // Validating on the empty sequence instead, the run can train, with a warning.
-        let data = RunData::prepare(&source(dir.path(), &names[0]), false, false, dir.path()).unwrap();
+        let data =
+            RunData::prepare(&source(dir.path(), &names[0]), false, false, dir.path()).unwrap();
         let warning = data.warning().unwrap();
         assert!(warning.contains("validation sequences (1 sequence(s), 4 frames, 0 boxes)"));
+    }
+
+    #[test]
+    fn synthetic_runs_score_the_held_out_families_and_a_training_sequence() {
+        let dir = tempfile::tempdir().unwrap();
+        let synth = SyntheticData {
+            train: 2,
+            val: 1,
+            frames: 3,
+            seed: 7,
+            heldout: 1,
+            style: StyleChoice::Random,
+        };
+        let source = DataSource::Synthetic(synth);
+        let data = RunData::prepare(&source, false, true, dir.path()).unwrap();
+        let names = |set: &ScoredSet| -> Vec<String> {
+            set.sequences.iter().map(|s| s.name.clone()).collect()
+        };
+        assert_eq!(names(&data.val), ["synth-train-0002"]);
+        let heldout = data.heldout.as_ref().unwrap();
+        assert_eq!(names(heldout), ["synth-heldout-0000"]);
+        assert!(heldout.root.join("synth-heldout-0000/gt/gt.txt").is_file());
+        assert_eq!(data.heldout_size().unwrap().frames, 3);
+        let probe = data.train_probe.as_ref().unwrap();
+        assert_eq!(names(probe), ["synth-train-0000"]);
+        // The probe on disk is the training sequence the run learns from, box for box.
+        assert_eq!(
+            probe.sequences[0].frames[2].annotations,
+            data.train[0].frames[2].annotations
+        );
+        // Without validation there is nothing to score it beside.
+        let quiet = DataSource::Synthetic(SyntheticData {
+            val: 0,
+            heldout: 0,
+            ..synth
+        });
+        let data = RunData::prepare(&quiet, false, true, dir.path()).unwrap();
+        assert!(data.train_probe.is_none() && data.heldout.is_none());
     }
 }

@@ -294,6 +294,36 @@ mod tests {
     const COLUMNS: [&str; 3] = ["lr", "loss", "loss_class"];
 
     #[test]
+    fn report_values_follow_the_columns() {
+        let m = |x: f64| ValidationMetrics {
+            hota: x,
+            deta: x + 0.01,
+            assa: x + 0.02,
+            idf1: x + 0.03,
+            mota: x + 0.04,
+        };
+        let report = ValidationReport {
+            val: m(0.5),
+            heldout: Some(m(0.3)),
+            train_hota: Some(0.9),
+        };
+        let columns = validation_columns(true, true);
+        let values = report.values();
+        assert_eq!(columns.len(), values.len());
+        let at = |name: &str| values[columns.iter().position(|c| *c == name).unwrap()];
+        assert_eq!((at("HOTA"), at("MOTA")), (0.5, m(0.5).mota));
+        assert_eq!((at("heldout_HOTA"), at("heldout_IDF1")), (0.3, m(0.3).idf1));
+        assert_eq!(at("train_HOTA"), 0.9);
+        assert_eq!(validation_columns(false, false), VALIDATION_COLUMNS);
+        let only_val = ValidationReport {
+            heldout: None,
+            train_hota: None,
+            ..report
+        };
+        assert_eq!(only_val.values(), m(0.5).values());
+    }
+
+    #[test]
     fn rows_are_readable_immediately() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("train.csv");

@@ -7,19 +7,20 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
+use omnitrack_data::clip::AugmentLevel;
+use omnitrack_data::synth::StyleChoice;
 use omnitrack_infer::run_dir::{RUNS_DIR, given_checkpoint};
 use omnitrack_model::DssmLevels;
 use omnitrack_model::Preset;
 use omnitrack_model::check_input_size;
-use omnitrack_train::{ValidationMetrics, ValidationReport};
 use omnitrack_train::checkpoint::{BEST_DIR, CHECKPOINT_DIR, read_state};
-use omnitrack_data::synth::StyleChoice;
 use omnitrack_train::config::{
     BackboneWeights, Budget, DataSource, NetworkChange, SyntheticData, TrainConfig,
 };
 use omnitrack_train::devices::DeviceSpec;
 use omnitrack_train::step::ClipStats;
 use omnitrack_train::trainer::{Progress, Trainer};
+use omnitrack_train::{ValidationMetrics, ValidationReport};
 
 /// The backend `infer` tracks on (Flex, or wgpu / CUDA by this crate's features), with autodiff.
 type Backend = burn::backend::Autodiff<omnitrack_infer::network::InferBackend>;
@@ -178,6 +179,11 @@ struct Cli {
     /// default 8).
     #[arg(long, value_name = "N")]
     walk_clips: Option<usize>,
+    /// Augmentation of the training clips: off; light (360° roll, mirror, colour jitter); or
+    /// full (light plus vertical zoom, blur, motion blur, sensor noise, JPEG re-encoding and
+    /// cut-out). Default: full on the synthetic data, light on --data. May change at --resume.
+    #[arg(long, value_name = "LEVEL")]
+    augment: Option<AugmentLevel>,
     /// No progress bar (one line per validation only).
     #[arg(long)]
     quiet: bool,
@@ -244,6 +250,13 @@ fn run(cli: Cli) -> Result<()> {
         data.train_size(),
         data.val_size()
     );
+    if let Some(heldout) = data.heldout_size() {
+        println!("scoring beside it the held-out families: {heldout}");
+    }
+    if let Some(probe) = &data.train_probe {
+        let names: Vec<&str> = probe.sequences.iter().map(|s| s.name.as_str()).collect();
+        println!("and the training sequence {}", names.join(", "));
+    }
     if let Some(warning) = data.warning() {
         eprintln!("warning: {warning}");
     }
@@ -341,6 +354,10 @@ fn config_from(cli: &Cli) -> Result<TrainConfig> {
         c.walk_clips = n;
     }
     c.score_train_sequence = !cli.no_train_score;
+    // Real images vary on their own; the synthetic ones need the full set.
+    if matches!(c.data, DataSource::Dir { .. }) && cli.augment.is_none() {
+        c.augment = AugmentLevel::Light;
+    }
     if let Some(path) = &cli.backbone_weights {
         c.backbone_weights = Some(BackboneWeights::of(path)?);
     }
@@ -400,6 +417,9 @@ fn apply_run_flags(cli: &Cli, config: &mut TrainConfig) {
     }
     if let Some(k) = cli.grad_accum {
         config.grad_accum = k;
+    }
+    if let Some(level) = cli.augment {
+        config.augment = level;
     }
 }
 

@@ -43,10 +43,26 @@ const PERCENT: f64 = 100.0;
 /// column is an error.
 pub(crate) fn plot_curves(out: &Path, curves: Curves<'_>) -> Result<()> {
     let loss = finite_points(curves.train, curves.loss_column, out)?;
-    let hota: Vec<(f64, f64)> = finite_points(curves.validation, "HOTA", out)?
-        .into_iter()
-        .map(|(step, h)| (step, h * PERCENT))
-        .collect();
+    let hota = percent_series(curves.validation, "HOTA", out)?;
+    let mut validation = vec![Series {
+        name: "validation",
+        points: hota,
+        colour: RED,
+    }];
+    // Runs that score the held-out families and a training sequence log them beside it.
+    for (column, name, colour) in [
+        ("heldout_HOTA", "held-out families", RGBColor(20, 140, 60)),
+        ("train_HOTA", "training sequence", RGBColor(130, 130, 130)),
+    ] {
+        if curves.validation.columns.iter().any(|c| c == column) {
+            let points = percent_series(curves.validation, column, out)?;
+            validation.push(Series {
+                name,
+                points,
+                colour,
+            });
+        }
+    }
     let panels = [
         Panel {
             title: "training loss",
@@ -67,11 +83,7 @@ pub(crate) fn plot_curves(out: &Path, curves: Curves<'_>) -> Result<()> {
         Panel {
             title: "validation HOTA",
             y_label: "HOTA (%)",
-            series: vec![Series {
-                name: "HOTA",
-                points: hota,
-                colour: RED,
-            }],
+            series: validation,
         },
     ];
     let root = SVGBackend::new(out, (900, 700)).into_drawing_area();
@@ -80,6 +92,14 @@ pub(crate) fn plot_curves(out: &Path, curves: Curves<'_>) -> Result<()> {
         draw_panel(area, panel).map_err(|e| plot_error(out, e))?;
     }
     root.present().map_err(|e| plot_error(out, e))
+}
+
+/// Column `column` of `table` in percent.
+fn percent_series(table: &LogTable, column: &str, out: &Path) -> Result<Vec<(f64, f64)>> {
+    Ok(finite_points(table, column, out)?
+        .into_iter()
+        .map(|(step, h)| (step, h * PERCENT))
+        .collect())
 }
 
 fn draw_panel<DB: DrawingBackend>(

@@ -32,7 +32,7 @@ fn statistics(net: &mut ResNet<B>) -> Vec<f32> {
 
 /// The backbone's statistics after re-estimating them on the run's calibration frames.
 fn recalibrated(mut model: OmniTrack<B>, config: &TrainConfig, dir: &Path) -> Vec<f32> {
-    let data = RunData::prepare(&config.data, false, dir).unwrap();
+    let data = RunData::prepare(&config.data, false, false, dir).unwrap();
     let clip = config.clip_config();
     let (h, w) = (clip.input_height, clip.input_width);
     let frames = data

@@ -12,7 +12,7 @@ use omnitrack_train::checkpoint::{self, CHECKPOINT_DIR, STATE_FILE};
 use omnitrack_train::config::{Budget, TrainConfig};
 use omnitrack_train::step::ClipStats;
 use omnitrack_train::trainer::{Progress, RunSummary, Trainer};
-use omnitrack_train::{LogTable, ValidationMetrics};
+use omnitrack_train::{LogTable, ValidationReport};
 
 /// Keeps the `(step, total)` of every step.
 #[derive(Default)]
@@ -22,7 +22,7 @@ impl Progress for Totals {
     fn step(&mut self, step: u64, total: u64, _: &ClipStats) {
         self.0.push((step, total));
     }
-    fn validated(&mut self, _: u64, _: &ValidationMetrics) {}
+    fn validated(&mut self, _: u64, _: &ValidationReport) {}
     fn note(&mut self, message: &str) {
         panic!("unexpected notice: {message}");
     }

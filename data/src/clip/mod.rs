@@ -31,7 +31,6 @@ mod augment_config;
 mod augmentation;
 mod blur;
 mod cutout;
-mod jpeg;
 mod level;
 mod loader;
 mod noise;

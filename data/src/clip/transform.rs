@@ -25,12 +25,12 @@
 use image::RgbImage;
 
 use super::blur::Blur;
-use super::jpeg::reencode;
 use super::noise::Noise;
 use super::taps::{Taps, resampling};
 use super::{Augmentation, ClipConfig};
 use crate::error::{DataError, Result};
 use crate::geometry::BBox;
+use crate::jpeg::reencode;
 use crate::sequence::Annotation;
 
 /// ImageNet channel means on the 0–255 scale (RGB), as the reference pipeline uses.

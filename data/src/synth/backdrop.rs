@@ -168,7 +168,10 @@ impl Backdrop {
         // The wall reaches the ceiling: its top seen from a typical camera height.
         let top = ((ceiling - 0.7) / distance).atan().to_degrees();
         let kinds: &'static [(BlockKind, usize, (f64, f64))] = if corridor {
-            &[(BlockKind::Wall, 12, (0.0, 0.0)), (BlockKind::Door, 8, (0.0, 0.0))]
+            &[
+                (BlockKind::Wall, 12, (0.0, 0.0)),
+                (BlockKind::Door, 8, (0.0, 0.0)),
+            ]
         } else {
             &[(BlockKind::Wall, 20, (0.0, 0.0))]
         };
@@ -184,7 +187,11 @@ impl Backdrop {
             skyline,
             block_of,
             blocks,
-            ground: [rng.uniform(90.0, 190.0), rng.uniform(85.0, 180.0), rng.uniform(80.0, 170.0)],
+            ground: [
+                rng.uniform(90.0, 190.0),
+                rng.uniform(85.0, 180.0),
+                rng.uniform(80.0, 170.0),
+            ],
             ground_kind: Ground::Tiles,
             overhead: if open_roof {
                 Overhead::Sky

@@ -128,7 +128,11 @@ fn lower_body(f: &Figure, b: &Build, swing: f64, n: f64) -> [Option<Part>; 3] {
     let scale = f.height / 1.75;
     if let Some(hem) = b.hem.filter(|&hem| n >= hem) {
         let flare = 0.78 + 0.25 * (b.hip - n) / (b.hip - hem);
-        return [part(0.0, f.shoulder * flare, shirt(look, n * f.height, n, b)), None, None];
+        return [
+            part(0.0, f.shoulder * flare, shirt(look, n * f.height, n, b)),
+            None,
+            None,
+        ];
     }
     let lift = 1.0 - n / b.hip;
     let colour = if n < 0.035 {

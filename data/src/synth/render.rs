@@ -191,8 +191,7 @@ fn draw_backdrop(
         for (x, px) in row.chunks_exact_mut(3).enumerate() {
             let (world, cs, tilt, light) = columns[x];
             let c = backdrop.colour(world, cs, elev + tilt, pose.cam_height);
-            let noise =
-                ((mix64(frame_seed ^ ((y * w + x) as u64)) & 7) as f64 - 3.5) * noise_scale;
+            let noise = ((mix64(frame_seed ^ ((y * w + x) as u64)) & 7) as f64 - 3.5) * noise_scale;
             for ch in 0..3 {
                 px[ch] = (c[ch] * light[ch] + noise).clamp(0.0, 255.0) as u8;
             }

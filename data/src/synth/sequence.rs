@@ -10,7 +10,6 @@ use super::config::{SynthConfig, SynthSplit, sequence_name, sequence_seed};
 use super::render::{self, Camera, World};
 use super::scene::Scene;
 use super::style::{Scenery, WorldStyle};
-use super::write::compress_jpeg;
 use crate::error::{DataError, Result};
 use crate::rng::{Rng, mix64};
 use crate::sequence::{Annotation, Frame, ImageSource, RenderFrame, Sequence};
@@ -126,7 +125,7 @@ impl SynthSequence {
         let quality = self.style.sensor.jpeg_quality;
         if quality < 100 {
             // The camera's own compression, before any file is written.
-            image = compress_jpeg(&image, quality).map_err(|m| DataError::invalid(&self.name, m))?;
+            image = crate::jpeg::reencode(&image, quality)?;
         }
         Ok((image, anns))
     }
@@ -134,7 +133,12 @@ impl SynthSequence {
     /// The ground truth of frame `index` alone (no pixels drawn; the same boxes as [`Self::frame`]).
     pub fn annotations(&self, index: usize) -> Result<Vec<Annotation>> {
         let t = self.check_index(index)?;
-        Ok(render::render(&self.world(), t, self.frame_seed(index), None))
+        Ok(render::render(
+            &self.world(),
+            t,
+            self.frame_seed(index),
+            None,
+        ))
     }
 
     fn frame_seed(&self, index: usize) -> u64 {

@@ -355,7 +355,9 @@ mod tests {
 
     #[test]
     fn names_parse_and_print() {
-        for s in ["random", "classic", "field", "street", "campus", "corridor", "wall"] {
+        for s in [
+            "random", "classic", "field", "street", "campus", "corridor", "wall",
+        ] {
             assert_eq!(s.parse::<StyleChoice>().unwrap().to_string(), s);
         }
         let json = serde_json::to_string(&StyleChoice::Scenery(Scenery::Corridor)).unwrap();
@@ -373,10 +375,21 @@ mod tests {
         for seed in 0..200 {
             let train = WorldStyle::sample(&mut Rng::new(seed), &config, SynthSplit::Train);
             assert!(Scenery::IN_STYLE.contains(&train.scenery));
-            assert!(train.people.bodies.iter().all(|b| Body::IN_STYLE.contains(b)));
+            assert!(
+                train
+                    .people
+                    .bodies
+                    .iter()
+                    .all(|b| Body::IN_STYLE.contains(b))
+            );
             let held = WorldStyle::sample(&mut Rng::new(seed), &config, SynthSplit::Heldout);
             assert!(Scenery::HELD_OUT.contains(&held.scenery));
-            assert!(held.people.bodies.iter().all(|b| Body::HELD_OUT.contains(b)));
+            assert!(
+                held.people
+                    .bodies
+                    .iter()
+                    .all(|b| Body::HELD_OUT.contains(b))
+            );
         }
     }
 

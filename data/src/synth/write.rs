@@ -70,26 +70,9 @@ impl SynthSequence {
 
 /// Encodes `image` as a JPEG file at `path`.
 fn write_jpeg(path: &Path, image: &RgbImage) -> Result<()> {
-    let bytes = encode_jpeg(image, JPEG_QUALITY).map_err(|m| DataError::invalid(path, m))?;
+    let bytes = crate::jpeg::encode(image, JPEG_QUALITY)
+        .map_err(|e| DataError::invalid(path, format!("cannot encode JPEG: {e}")))?;
     std::fs::write(path, bytes).map_err(|e| DataError::io(path, e))
-}
-
-/// `image` as JPEG bytes at `quality` (1–100).
-fn encode_jpeg(image: &RgbImage, quality: u8) -> std::result::Result<Vec<u8>, String> {
-    let mut bytes = Vec::with_capacity(image.as_raw().len() / 8);
-    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, quality)
-        .encode_image(image)
-        .map_err(|e| format!("cannot encode JPEG: {e}"))?;
-    Ok(bytes)
-}
-
-/// `image` after a round trip through JPEG at `quality`, as a camera that compresses its
-/// frames delivers them.
-pub(super) fn compress_jpeg(image: &RgbImage, quality: u8) -> std::result::Result<RgbImage, String> {
-    let bytes = encode_jpeg(image, quality)?;
-    image::load_from_memory_with_format(&bytes, image::ImageFormat::Jpeg)
-        .map(|i| i.to_rgb8())
-        .map_err(|e| format!("cannot decode its own JPEG: {e}"))
 }
 
 #[cfg(test)]

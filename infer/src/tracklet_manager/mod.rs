@@ -18,10 +18,10 @@ use crate::branch_controller::{
     Branch, BranchController, ControllerConfig, Mode, SceneState, SceneThresholds,
 };
 use crate::decision::BranchDecision;
-use crate::frame_outputs::FrameOutputs;
 use crate::e2e::{self, E2eConfig};
 use crate::ensemble::{self, EnsembleConfig};
 use crate::error::{InferError, Result, check_at_least_one, check_positive, check_range};
+use crate::frame_outputs::FrameOutputs;
 use crate::kalman::KalmanConfig;
 use crate::tbd::{self, TbdConfig};
 use crate::tracklet::{LifecycleConfig, TrackState, Tracklet};

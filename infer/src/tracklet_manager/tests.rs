@@ -4,10 +4,10 @@
 use std::collections::HashMap;
 
 use super::*;
-use omnitrack_data::rng::Rng;
-use crate::frame_outputs::Detection;
 use crate::ensemble::Preference;
+use crate::frame_outputs::Detection;
 use crate::test_support::{W, out as obj};
+use omnitrack_data::rng::Rng;
 
 fn emb(x: f64, score: f64, e: [f32; 2]) -> Detection {
     Detection {

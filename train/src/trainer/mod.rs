@@ -16,7 +16,7 @@ use omnitrack_model::TorchvisionLoad;
 use crate::checkpoint::{BestValidation, TrainState};
 use crate::config::TrainConfig;
 use crate::data::RunData;
-use crate::log::{CsvLog, ValidationMetrics};
+use crate::log::{CsvLog, ValidationMetrics, ValidationReport};
 use crate::optim::TrainOptimizer;
 use crate::parallel::Devices;
 use crate::step::ClipStats;

@@ -72,7 +72,12 @@ where
         };
         Ok(ValidationReport {
             val: score(&self.data.val, ".")?,
-            heldout: self.data.heldout.as_ref().map(|s| score(s, "heldout")).transpose()?,
+            heldout: self
+                .data
+                .heldout
+                .as_ref()
+                .map(|s| score(s, "heldout"))
+                .transpose()?,
             train_hota: (self.data.train_probe.as_ref())
                 .map(|s| score(s, "train").map(|m| m.hota))
                 .transpose()?,

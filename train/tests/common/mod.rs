@@ -7,12 +7,13 @@ use std::path::Path;
 use burn::backend::{Autodiff, NdArray};
 use burn::module::{ModuleVisitor, Param};
 use burn::prelude::*;
+use omnitrack_data::synth::StyleChoice;
 use omnitrack_data::synth::{DEFAULT_SEED, SynthConfig, SynthSequence, SynthSplit};
 use omnitrack_model::OmniTrack;
 use omnitrack_model::Preset;
-use omnitrack_train::ValidationMetrics;
+use omnitrack_train::ValidationReport;
 use omnitrack_train::checkpoint;
-use omnitrack_train::config::{Budget, DataSource, TrainConfig};
+use omnitrack_train::config::{Budget, DataSource, SyntheticData, TrainConfig};
 use omnitrack_train::optim::TrainOptimizer;
 use omnitrack_train::step::ClipStats;
 use omnitrack_train::trainer::{Progress, Trainer};
@@ -24,7 +25,7 @@ pub struct Silent;
 
 impl Progress for Silent {
     fn step(&mut self, _: u64, _: u64, _: &ClipStats) {}
-    fn validated(&mut self, _: u64, _: &ValidationMetrics) {}
+    fn validated(&mut self, _: u64, _: &ValidationReport) {}
     fn note(&mut self, message: &str) {
         panic!("unexpected notice: {message}");
     }
@@ -36,7 +37,7 @@ pub struct Notes(pub Vec<String>);
 
 impl Progress for Notes {
     fn step(&mut self, _: u64, _: u64, _: &ClipStats) {}
-    fn validated(&mut self, _: u64, _: &ValidationMetrics) {}
+    fn validated(&mut self, _: u64, _: &ValidationReport) {}
     fn note(&mut self, message: &str) {
         self.0.push(message.to_string());
     }

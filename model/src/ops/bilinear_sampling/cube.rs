@@ -475,17 +475,29 @@ mod tests {
         let locs = locations(n * m * 2, 8, &levels);
         let go = uniform(9, n * m * 2 * c, -1.0, 1.0);
         let (dv, dl) = backward::<WgpuRuntime>(
-            tensor::<Wgpu, 3>(values.clone(), [n, s, c]).into_primitive().tensor(),
-            tensor::<Wgpu, 4>(locs.clone(), [n, m, 2, 2]).into_primitive().tensor(),
+            tensor::<Wgpu, 3>(values.clone(), [n, s, c])
+                .into_primitive()
+                .tensor(),
+            tensor::<Wgpu, 4>(locs.clone(), [n, m, 2, 2])
+                .into_primitive()
+                .tensor(),
             &levels,
-            tensor::<Wgpu, 4>(go.clone(), [n, m, 2, c]).into_primitive().tensor(),
+            tensor::<Wgpu, 4>(go.clone(), [n, m, 2, c])
+                .into_primitive()
+                .tensor(),
             Scatter::CompareAndSwap,
         );
         let (ev, el) = NdArray::<f32>::bilinear_sample_backward(
-            tensor::<NdArray, 3>(values, [n, s, c]).into_primitive().tensor(),
-            tensor::<NdArray, 4>(locs, [n, m, 2, 2]).into_primitive().tensor(),
+            tensor::<NdArray, 3>(values, [n, s, c])
+                .into_primitive()
+                .tensor(),
+            tensor::<NdArray, 4>(locs, [n, m, 2, 2])
+                .into_primitive()
+                .tensor(),
             &levels,
-            tensor::<NdArray, 4>(go, [n, m, 2, c]).into_primitive().tensor(),
+            tensor::<NdArray, 4>(go, [n, m, 2, c])
+                .into_primitive()
+                .tensor(),
         );
         let wrap3 = |p| Tensor::<Wgpu, 3>::from_primitive(burn::tensor::TensorPrimitive::Float(p));
         let wrap4 = |p| Tensor::<Wgpu, 4>::from_primitive(burn::tensor::TensorPrimitive::Float(p));

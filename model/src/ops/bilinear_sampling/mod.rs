@@ -25,9 +25,9 @@
 
 pub mod autodiff;
 pub mod cpu;
-pub mod reference;
 #[cfg(feature = "cube")]
 pub mod cube;
+pub mod reference;
 
 use burn::tensor::ops::FloatTensor;
 use burn::tensor::{Tensor, TensorPrimitive, backend::Backend};

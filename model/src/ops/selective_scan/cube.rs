@@ -330,7 +330,11 @@ pub fn forward<R: CubeRuntime>(inputs: ScanInputs<CubeTensor<R>>) -> ScanOutputs
     let inputs = inputs.map(into_contiguous);
     let dtype = inputs.u.dtype;
     let rows = s.batch * s.total_channels();
-    let y = empty(&inputs.u, vec![s.batch, s.total_channels(), s.length], dtype);
+    let y = empty(
+        &inputs.u,
+        vec![s.batch, s.total_channels(), s.length],
+        dtype,
+    );
     let last = empty(&inputs.u, vec![s.batch, s.total_channels(), s.state], dtype);
     let client = inputs.u.client.clone();
     let cube_dim = CubeDim::new_1d(64);
@@ -355,7 +359,10 @@ pub fn forward<R: CubeRuntime>(inputs: ScanInputs<CubeTensor<R>>) -> ScanOutputs
         s.state,
         dtype.into(),
     );
-    ScanOutputs { y, last_state: last }
+    ScanOutputs {
+        y,
+        last_state: last,
+    }
 }
 
 /// Which scatter the `dB`/`dC` (and sampling value-gradient) kernels use.
@@ -427,7 +434,13 @@ pub fn backward<R: CubeRuntime, F: FloatElement, I: IntElement, BT: BoolElement>
         GROUP,
         dtype.into(),
     );
-    let to_dtype = |t: CubeTensor<R>| if dtype == DType::F32 { t } else { cast(t, dtype) };
+    let to_dtype = |t: CubeTensor<R>| {
+        if dtype == DType::F32 {
+            t
+        } else {
+            cast(t, dtype)
+        }
+    };
     // The per-batch-item parameter gradients, summed over the batch on the device.
     let g_a = float::<R, F, I, BT, 3>(g_a).sum_dim(0).reshape([kd, n]);
     let per_channel = |t: CubeTensor<R>| -> CubeTensor<R> {
@@ -520,7 +533,11 @@ mod tests {
             );
             // A random upstream gradient, so that every position and channel weighs differently.
             let dims = [s.batch, s.total_channels(), s.length];
-            let w = Tensor::<NdArray, 3>::random(dims, Distribution::Uniform(-1.0, 1.0), &Default::default());
+            let w = Tensor::<NdArray, 3>::random(
+                dims,
+                Distribution::Uniform(-1.0, 1.0),
+                &Default::default(),
+            );
             let wg = Tensor::from_data(w.to_data(), &Default::default());
             let wc = Tensor::from_data(w.to_data(), &Default::default());
             let gg = loss_grads::<Autodiff<Wgpu>>(random_input(s, seed), wg);
@@ -538,7 +555,8 @@ mod tests {
         let s = shape((2, 2, 37, 3, 9));
         let i = random_input::<Wgpu>(s, 5);
         let dims = [s.batch, s.total_channels(), s.length];
-        let gy = Tensor::<Wgpu, 3>::random(dims, Distribution::Uniform(-1.0, 1.0), &Default::default());
+        let gy =
+            Tensor::<Wgpu, 3>::random(dims, Distribution::Uniform(-1.0, 1.0), &Default::default());
         let prims = || {
             let i = i.clone();
             crate::ops::selective_scan::ScanInputs {
@@ -559,7 +577,12 @@ mod tests {
         let flat = |t| on_ndarray(super::float::<Run, f32, i32, u32, 1>(t));
         let (a, c, r) = (auto.b, cas.b, composed.b);
         let view = |t: burn_cubecl::tensor::CubeTensor<Run>| {
-            flat(super::float::<Run, f32, i32, u32, 4>(t).flatten::<1>(0, 3).into_primitive().tensor())
+            flat(
+                super::float::<Run, f32, i32, u32, 4>(t)
+                    .flatten::<1>(0, 3)
+                    .into_primitive()
+                    .tensor(),
+            )
         };
         assert_close(view(c.clone()), view(a), 1e-5, "d b: CAS vs auto");
         assert_close(view(c), view(r), 1e-4, "d b: CAS vs composed");

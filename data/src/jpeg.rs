@@ -1,24 +1,34 @@
-//! JPEG re-encoding of a source frame at a lower quality, for the artefacts of a harsher
-//! compression than the data set's own.
+//! JPEG encoding, and the round trip through it that gives a frame a compression's artefacts:
+//! the synthetic camera compresses its frames, and training augmentation re-encodes a source
+//! frame at a lower quality than the data set's own.
 //!
-//! It runs on the source image, before resampling: a stored frame is compressed at its own
-//! resolution, so its 8×8 blocks and ringing are at source scale and go through the same
-//! resampling (shrunk, rolled, mirrored, zoomed) as the data set's own artefacts do.
+//! Augmentation runs it on the source image, before resampling: a stored frame is compressed
+//! at its own resolution, so its 8×8 blocks and ringing are at source scale and go through the
+//! same resampling (shrunk, rolled, mirrored, zoomed) as the data set's own artefacts do.
 //! Re-encoding the network input instead would put the blocks at the network's scale, which
-//! no real frame has, and would need a u8 rendering of the output that nothing else uses.
+//! no real frame has.
 
 use image::codecs::jpeg::JpegEncoder;
 use image::{ImageFormat, RgbImage};
 
 use crate::error::{DataError, Result};
 
-/// `image` encoded as a JPEG at `quality` (1–100) and decoded back.
-pub(super) fn reencode(image: &RgbImage, quality: u8) -> Result<RgbImage> {
-    let fail = |e: image::ImageError| DataError::invalid("JPEG re-encoding", e.to_string());
+fn fail(e: image::ImageError) -> DataError {
+    DataError::invalid("JPEG encoding", e.to_string())
+}
+
+/// `image` as JPEG bytes at `quality` (1–100).
+pub(crate) fn encode(image: &RgbImage, quality: u8) -> Result<Vec<u8>> {
     let mut bytes = Vec::with_capacity(image.as_raw().len() / 8);
     JpegEncoder::new_with_quality(&mut bytes, quality)
         .encode_image(image)
         .map_err(fail)?;
+    Ok(bytes)
+}
+
+/// `image` encoded as a JPEG at `quality` (1–100) and decoded back.
+pub(crate) fn reencode(image: &RgbImage, quality: u8) -> Result<RgbImage> {
+    let bytes = encode(image, quality)?;
     let decoded = image::load_from_memory_with_format(&bytes, ImageFormat::Jpeg).map_err(fail)?;
     Ok(decoded.into_rgb8())
 }
