@@ -380,7 +380,7 @@ mod tests {
 
     #[test]
     fn runs_saved_before_families_and_levels_read_as_they_trained() {
-        let state = include_str!("../../checkpoints/small-synth/state.json");
+        let state = include_str!("../../checkpoints/small-synth/long-run/state.json");
         let json: serde_json::Value = serde_json::from_str(state).unwrap();
         let config: TrainConfig = serde_json::from_value(json["config"].clone()).unwrap();
         assert_eq!(config.augment, AugmentLevel::Light);

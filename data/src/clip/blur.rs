@@ -11,7 +11,7 @@ use super::taps::{Taps, box_kernel, convolution, convolve, gaussian_kernel};
 
 /// The blur passes of one augmentation and output size.
 #[derive(Debug, Clone)]
-pub(super) struct Blur {
+pub(crate) struct Blur {
     columns: Option<Taps>,
     rows: Option<Taps>,
 }
@@ -19,7 +19,7 @@ pub(super) struct Blur {
 impl Blur {
     /// The passes of `augmentation` on `height × width` outputs whose panorama repeats every
     /// `period` columns.
-    pub(super) fn new(
+    pub(crate) fn new(
         augmentation: &Augmentation,
         (height, width): (usize, usize),
         period: f64,
@@ -49,12 +49,12 @@ impl Blur {
     }
 
     /// Whether there is anything to blur.
-    pub(super) fn is_active(&self) -> bool {
+    pub(crate) fn is_active(&self) -> bool {
         self.columns.is_some() || self.rows.is_some()
     }
 
     /// Blurs `pixels`, rows of `width` pixels, in place.
-    pub(super) fn apply(&self, pixels: &mut [[f32; 3]], width: usize) {
+    pub(crate) fn apply(&self, pixels: &mut [[f32; 3]], width: usize) {
         if let Some(columns) = &self.columns {
             let mut line = vec![[0f32; 3]; width];
             for row in pixels.chunks_exact_mut(width) {

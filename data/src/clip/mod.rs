@@ -41,6 +41,7 @@ mod transform;
 
 pub use augment_config::AugmentConfig;
 pub use augmentation::{Augmentation, MAX_CUTOUTS};
+pub(crate) use blur::Blur;
 pub use cutout::Cutout;
 pub use level::AugmentLevel;
 pub use loader::{ClipLoader, LoaderStats};

@@ -16,9 +16,10 @@ use std::f64::consts::TAU;
 use image::RgbImage;
 
 use super::backdrop::{Backdrop, mix};
-use super::body::parts;
-use super::scene::{Figure, Pose, Scene};
+use super::body::{Part, parts};
+use super::scene::{Figure, Occluder, Pose, Scene};
 use super::style::{Projection, WorldStyle};
+use crate::clip::{Augmentation, Blur};
 use crate::geometry::BBox;
 use crate::rng::{Rng, mix64};
 use crate::sequence::Annotation;
@@ -77,6 +78,21 @@ struct Coverage {
     painted: Vec<u32>,
 }
 
+impl Coverage {
+    /// Pixel `idx` is now `owner`'s; a figure counts the pixels it paints.
+    fn mark(&mut self, idx: usize, owner: Owner) {
+        match owner {
+            Owner::Figure(k) => {
+                if usize::from(self.owner[idx]) != k + 1 {
+                    self.painted[k] += 1;
+                    self.owner[idx] = (k + 1) as u16;
+                }
+            }
+            Owner::Occluder => self.owner[idx] = OCCLUDED,
+        }
+    }
+}
+
 /// One sequence's world, ready to render.
 pub(crate) struct World<'a> {
     pub scene: &'a Scene,
@@ -118,17 +134,18 @@ pub(crate) fn render(
         owner: vec![0; pixels],
         painted: vec![0; views.len()],
     };
-    let mut boxes = Vec::with_capacity(views.len());
-    for (k, view) in views.iter().enumerate() {
-        boxes.push(draw_figure(
-            view,
-            k,
-            backdrop,
-            camera,
-            pose,
-            &mut cover,
-            image.as_deref_mut(),
-        ));
+    let mut boxes = vec![None; views.len()];
+    let painted = (backdrop, camera, pose);
+    for item in painting_order(&views, &scene.occluders) {
+        match item {
+            Paint::Figure(k) => {
+                boxes[k] = draw_figure(&views[k], k, painted, &mut cover, image.as_deref_mut());
+            }
+            Paint::Occluder(i) => {
+                let occluder = &scene.occluders[i];
+                draw_occluder(occluder, painted, &mut cover, image.as_deref_mut());
+            }
+        }
     }
     if let Some(img) = image
         && !style.classic
@@ -199,35 +216,99 @@ fn draw_backdrop(
     }
 }
 
+/// Something solid standing on the ground, as the renderer paints it: a figure or an
+/// occluder.
+struct Solid<'a> {
+    azimuth: f64,
+    world_azimuth: f64,
+    distance: f64,
+    height: f64,
+    /// The runs it covers at height `z` metres.
+    parts: &'a dyn Fn(f64) -> [Option<Part>; 4],
+}
+
+/// Whose pixels a solid's are in the coverage map.
+#[derive(Clone, Copy)]
+enum Owner {
+    /// Figure `k` of the frame's views.
+    Figure(usize),
+    /// An occluder: its pixels belong to no figure.
+    Occluder,
+}
+
+/// One thing to paint: figure `k` of the views, or occluder `i` of the scene.
+#[derive(Clone, Copy)]
+enum Paint {
+    Figure(usize),
+    Occluder(usize),
+}
+
+/// Figures (`views`, far to near) and occluders, far to near, so that nearer things cover
+/// farther ones.
+fn painting_order(views: &[View], occluders: &[Occluder]) -> Vec<Paint> {
+    let mut order: Vec<(f64, Paint)> = views
+        .iter()
+        .enumerate()
+        .map(|(k, v)| (v.distance, Paint::Figure(k)))
+        .chain(occluders.iter().enumerate().map(|(i, o)| {
+            let [x, y] = o.position;
+            (x.hypot(y), Paint::Occluder(i))
+        }))
+        .collect();
+    // Stable: figures at equal distances keep the views' order.
+    order.sort_by(|a, b| b.0.total_cmp(&a.0));
+    order.into_iter().map(|(_, p)| p).collect()
+}
+
+/// The coverage map's mark for occluders' pixels (figures are 1, 2, …).
+const OCCLUDED: u16 = u16::MAX;
+
 /// Paints figure `k` (when `image` is given), records its pixels in `cover`, and returns its
 /// unclipped extent as `(left, right, top, bottom)` in continuous pixels, `left` unwrapped.
 fn draw_figure(
     view: &View,
     k: usize,
-    backdrop: &Backdrop,
-    camera: Camera,
-    pose: Pose,
+    scene: (&Backdrop, Camera, Pose),
+    cover: &mut Coverage,
+    image: Option<&mut RgbImage>,
+) -> Option<(f64, f64, f64, f64)> {
+    let f = view.figure;
+    let swing = view.half_stride * view.across * view.phase.sin();
+    let solid = Solid {
+        azimuth: view.azimuth,
+        world_azimuth: view.world_azimuth,
+        distance: view.distance,
+        height: f.height,
+        parts: &|z| parts(f, swing, z),
+    };
+    draw_solid(&solid, Owner::Figure(k), scene, cover, image)
+}
+
+/// Paints `solid` and records its pixels in `cover` as `owner`'s; returns its extent as
+/// [`draw_figure`] does.
+fn draw_solid(
+    solid: &Solid,
+    owner: Owner,
+    (backdrop, camera, pose): (&Backdrop, Camera, Pose),
     cover: &mut Coverage,
     mut image: Option<&mut RgbImage>,
 ) -> Option<(f64, f64, f64, f64)> {
-    let f = view.figure;
-    let d = view.distance;
-    let tilt = pose.pitch * view.azimuth.cos() + pose.roll * view.azimuth.sin();
-    let top = camera.row_of(((f.height - pose.cam_height) / d).atan() - tilt);
+    let d = solid.distance;
+    let tilt = pose.pitch * solid.azimuth.cos() + pose.roll * solid.azimuth.sin();
+    let top = camera.row_of(((solid.height - pose.cam_height) / d).atan() - tilt);
     let bottom = camera.row_of((-pose.cam_height / d).atan() - tilt);
-    let centre = (view.azimuth + TAU / 2.0) * camera.px_per_rad();
-    let light = backdrop.light(view.world_azimuth + TAU / 2.0);
+    let centre = (solid.azimuth + TAU / 2.0) * camera.px_per_rad();
+    let light = backdrop.light(solid.world_azimuth + TAU / 2.0);
     let fog = ((d / camera.max_distance - 0.6) / 0.4).clamp(0.0, 1.0) * 0.45;
     let (mut left, mut right) = (f64::INFINITY, f64::NEG_INFINITY);
     let y0 = top.floor().max(0.0) as u32;
     let y1 = (bottom.ceil().max(0.0) as u32).min(camera.height);
     for y in y0..y1 {
         let z = pose.cam_height + d * (camera.row_elevation(y) + tilt).tan();
-        if !(0.0..=f.height).contains(&z) {
+        if !(0.0..=solid.height).contains(&z) {
             continue;
         }
-        let swing = view.half_stride * view.across * view.phase.sin();
-        for part in parts(f, swing, z).into_iter().flatten() {
+        for part in (solid.parts)(z).into_iter().flatten() {
             let xl = centre + (part.offset - part.half_width).atan2(d) * camera.px_per_rad();
             let xr = centre + (part.offset + part.half_width).atan2(d) * camera.px_per_rad();
             left = left.min(xl);
@@ -240,11 +321,7 @@ fn draw_figure(
             }
             for c in c0..=c1 {
                 let x = c.rem_euclid(i64::from(camera.width)) as usize;
-                let idx = y as usize * camera.width as usize + x;
-                if usize::from(cover.owner[idx]) != k + 1 {
-                    cover.painted[k] += 1;
-                    cover.owner[idx] = (k + 1) as u16;
-                }
+                cover.mark(y as usize * camera.width as usize + x, owner);
                 if let Some(img) = image.as_deref_mut() {
                     // Cylinder shading across the part, then haze with distance.
                     let across = ((c as f64 + 0.5 - 0.5 * (xl + xr)) / (0.5 * (xr - xl)).max(0.5))
@@ -274,6 +351,26 @@ fn draw_figure(
     (left < right).then_some((left, right, top, bottom))
 }
 
+/// Paints an occluder standing at `position`, seen from a camera with heading `yaw`.
+fn draw_occluder(
+    occluder: &Occluder,
+    scene: (&Backdrop, Camera, Pose),
+    cover: &mut Coverage,
+    image: Option<&mut RgbImage>,
+) {
+    let [x, y] = occluder.position;
+    let world_azimuth = y.atan2(x);
+    let yaw = scene.2.yaw;
+    let solid = Solid {
+        azimuth: (world_azimuth - yaw + TAU / 2.0).rem_euclid(TAU) - TAU / 2.0,
+        world_azimuth,
+        distance: x.hypot(y),
+        height: occluder.height,
+        parts: &|z| [occluder.run(z), None, None, None],
+    };
+    draw_solid(&solid, Owner::Occluder, scene, cover, image);
+}
+
 /// Darkens the ground under each figure's feet: an ellipse as wide as the shoulders' reach.
 fn draw_shadows(img: &mut RgbImage, views: &[View], camera: Camera, pose: Pose, strength: f64) {
     let w = i64::from(camera.width);
@@ -301,9 +398,11 @@ fn draw_shadows(img: &mut RgbImage, views: &[View], camera: Camera, pose: Pose, 
     }
 }
 
-/// The camera's development of a varied world's frame: exposure and white balance, darkening
-/// towards the top and bottom rows, and Gaussian read noise drawn from `frame_seed`.
+/// The camera's development of a varied world's frame: defocus and motion blur, exposure and
+/// white balance, darkening towards the top and bottom rows, and Gaussian read noise drawn
+/// from `frame_seed`.
 fn develop(img: &mut RgbImage, style: &WorldStyle, frame_seed: u64) {
+    blur(img, style.sensor.blur, style.sensor.motion_blur);
     let (gain, sensor) = (style.light.gain, style.sensor);
     let h = f64::from(img.height().max(1));
     let mut rng = Rng::new(frame_seed ^ 0x5EED);
@@ -324,6 +423,25 @@ fn develop(img: &mut RgbImage, style: &WorldStyle, frame_seed: u64) {
     }
 }
 
+/// Blurs `img` by the clip pipeline's own passes, across the 360° seam.
+fn blur(img: &mut RgbImage, sigma: f32, motion: f32) {
+    let lens = Augmentation {
+        blur_sigma: sigma,
+        motion_blur: motion,
+        ..Augmentation::IDENTITY
+    };
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let passes = Blur::new(&lens, (h, w), w as f64);
+    if !passes.is_active() {
+        return;
+    }
+    let mut pixels: Vec<[f32; 3]> = img.pixels().map(|p| p.0.map(f32::from)).collect();
+    passes.apply(&mut pixels, w);
+    for (px, v) in img.pixels_mut().zip(pixels) {
+        px.0 = v.map(|c| c.round().clamp(0.0, 255.0) as u8);
+    }
+}
+
 /// Boxes (left edge wrapped into `[0, W)`, clipped vertically) and visible fractions.
 fn annotations(
     views: &[View],
@@ -333,7 +451,7 @@ fn annotations(
 ) -> Vec<Annotation> {
     let mut owned = vec![0u32; views.len()];
     for &o in &cover.owner {
-        if o > 0 {
+        if o > 0 && o != OCCLUDED {
             owned[usize::from(o) - 1] += 1;
         }
     }

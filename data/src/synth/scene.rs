@@ -7,6 +7,7 @@
 use std::f64::consts::{PI, TAU};
 
 use super::SynthConfig;
+use super::body::Part;
 use super::style::{Body, CameraStyle, Population, WorldStyle};
 use crate::rng::Rng;
 
@@ -232,10 +233,77 @@ impl Ego {
     }
 }
 
-/// One sequence's world: figures and camera motion.
+/// A static object on the ground that hides what stands behind it: a pillar, a bin or a bush.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Occluder {
+    /// Ground position (metres, world frame).
+    pub position: [f64; 2],
+    pub half_width: f64,
+    pub height: f64,
+    pub colour: [f64; 3],
+    /// A bush is round; pillars and bins are straight.
+    pub round: bool,
+}
+
+impl Occluder {
+    /// The run it covers at height `z` metres.
+    pub(super) fn run(&self, z: f64) -> Option<Part> {
+        let half_width = if self.round {
+            let u = 2.0 * z / self.height - 1.0;
+            self.half_width * (1.0 - u * u).max(0.0).sqrt().max(0.2)
+        } else {
+            self.half_width
+        };
+        Some(Part {
+            offset: 0.0,
+            half_width,
+            colour: self.colour,
+            checks: None,
+        })
+    }
+
+    /// An occluder inside the ring people walk through.
+    pub(super) fn sample(rng: &mut Rng, people: &Population) -> Self {
+        let (d, angle) = (
+            rng.uniform(people.min_distance, 0.8 * people.max_distance),
+            rng.uniform(0.0, TAU),
+        );
+        let grey = rng.uniform(60.0, 200.0);
+        let (half_width, height, colour, round) = match rng.below(3) {
+            0 => (
+                rng.uniform(0.15, 0.35),
+                rng.uniform(2.2, 4.0),
+                [grey; 3],
+                false,
+            ),
+            1 => (
+                rng.uniform(0.2, 0.4),
+                rng.uniform(0.6, 1.1),
+                [grey * 0.6, grey, grey * 0.7],
+                false,
+            ),
+            _ => (
+                rng.uniform(0.4, 0.9),
+                rng.uniform(0.7, 1.4),
+                [grey * 0.3, grey * 0.6, grey * 0.25],
+                true,
+            ),
+        };
+        Self {
+            position: [d * angle.cos(), d * angle.sin()],
+            half_width,
+            height,
+            colour,
+            round,
+        }
+    }
+}
+
+/// One sequence's world: figures, static occluders and camera motion.
 #[derive(Debug, Clone)]
 pub(crate) struct Scene {
     pub figures: Vec<Figure>,
+    pub occluders: Vec<Occluder>,
     pub ego: Ego,
 }
 
@@ -262,7 +330,15 @@ impl Scene {
         }
         figures.sort_by(|a, b| a.t_enter.total_cmp(&b.t_enter));
         number_in_order_of_entry(&mut figures);
-        Self { figures, ego }
+        let mut occluder_rng = rng.fork(4);
+        let occluders = (0..people.occluders)
+            .map(|_| Occluder::sample(&mut occluder_rng, people))
+            .collect();
+        Self {
+            figures,
+            occluders,
+            ego,
+        }
     }
 }
 

@@ -302,4 +302,37 @@ mod tests {
         assert_eq!(seq.frames[3].image.load().unwrap(), img);
         seq.validate(Path::new("m")).unwrap();
     }
+
+    #[test]
+    fn occluders_hide_people_without_moving_their_boxes() {
+        let cfg = SynthConfig {
+            frames: 60,
+            ..SynthConfig::default()
+        };
+        let mut hidden = SynthSequence::for_split(&cfg, 5, SynthSplit::Train, 1).unwrap();
+        let mut rng = Rng::new(8);
+        hidden.scene.occluders = (0..24)
+            .map(|_| super::super::scene::Occluder::sample(&mut rng, &hidden.style.people))
+            .collect();
+        let mut open = hidden.clone();
+        open.scene.occluders.clear();
+        let (mut less, mut total) = (0, 0);
+        for i in (0..60).step_by(3) {
+            let (a, b) = (hidden.annotations(i).unwrap(), open.annotations(i).unwrap());
+            // Every person keeps its box; an occluder in front of one lowers its visibility.
+            for h in &a {
+                let o = b.iter().find(|o| o.id == h.id).unwrap();
+                assert_eq!(h.bbox, o.bbox);
+                assert!(h.visibility <= o.visibility + 1e-6);
+                less += usize::from(h.visibility + 1e-3 < o.visibility);
+            }
+            total += b.len();
+        }
+        assert!(
+            less > 0 && total > 0,
+            "{less} of {total} boxes hidden in part"
+        );
+        // The images differ where occluders stand.
+        assert_ne!(hidden.frame(30).unwrap().0, open.frame(30).unwrap().0);
+    }
 }

@@ -3,8 +3,9 @@
 //!
 //! A [`WorldStyle`] fixes, for one sequence: the surroundings ([`Scenery`]), the body models its
 //! people are drawn from ([`Body`]), the lighting, the camera (height, static tilt and radial
-//! profile), the sensor (noise, vignetting, JPEG quality) and the population (density, size
-//! range, groups, standing people, re-entries, carried objects). Families are split in two:
+//! profile), the sensor (noise, vignetting, blur, motion blur, JPEG quality) and the
+//! population (density, size range, groups, standing people, re-entries, carried objects,
+//! static occluders). Families are split in two:
 //! training and test sequences use the in-style families, and `heldout` sequences use families
 //! that no training sequence uses, so that a score on them measures tracking in surroundings and
 //! bodies never seen ([`SynthSplit::Heldout`]).
@@ -165,6 +166,10 @@ pub(crate) struct Sensor {
     pub vignetting: f64,
     /// JPEG quality the frame is compressed at in the camera (100: not compressed).
     pub jpeg_quality: u8,
+    /// Defocus: Gaussian blur's standard deviation in pixels (0: sharp).
+    pub blur: f32,
+    /// Motion blur: length of the horizontal smear in pixels (at most 1: none).
+    pub motion_blur: f32,
 }
 
 /// The camera of one sequence.
@@ -199,6 +204,8 @@ pub(crate) struct Population {
     pub reentry: f64,
     /// Probability that a person carries a bag or a box.
     pub carry: f64,
+    /// Static occluders (pillars, bins, bushes) standing between the camera and the people.
+    pub occluders: usize,
 }
 
 /// Everything that fixes the look of one sequence.
@@ -232,6 +239,8 @@ impl WorldStyle {
                 read_noise: 0.0,
                 vignetting: 0.0,
                 jpeg_quality: 100,
+                blur: 0.0,
+                motion_blur: 0.0,
             },
             camera: CameraStyle {
                 height: config.camera_height,
@@ -248,6 +257,7 @@ impl WorldStyle {
                 standing: 0.0,
                 reentry: 0.0,
                 carry: 0.0,
+                occluders: 0,
             },
             classic: true,
         }
@@ -317,6 +327,16 @@ fn sample_sensor(rng: &mut Rng, night: bool) -> Sensor {
         } else {
             100
         },
+        blur: if rng.chance(0.4) {
+            rng.uniform(0.3, 1.2) as f32
+        } else {
+            0.0
+        },
+        motion_blur: if rng.chance(0.25) {
+            rng.uniform(1.5, 5.0) as f32
+        } else {
+            0.0
+        },
     }
 }
 
@@ -346,6 +366,7 @@ fn sample_people(rng: &mut Rng, config: &SynthConfig, bodies: Vec<Body>) -> Popu
         standing: rng.uniform(0.0, 0.2),
         reentry: rng.uniform(0.0, 0.3),
         carry: rng.uniform(0.0, 0.4),
+        occluders: rng.below(7),
     }
 }
 
