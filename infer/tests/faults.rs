@@ -28,12 +28,14 @@ fn shipped_checkpoint() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../checkpoints/small-synth")
 }
 
-/// Small synthetic test sequences in the MOTChallenge layout.
+/// Small synthetic test sequences in the MOTChallenge layout, of the classic world the shipped
+/// network was trained on, so that it finds people in every one.
 fn dataset(root: &Path) {
     let config = SynthConfig {
         width: 256,
         height: 64,
         frames: 3,
+        style: synth::StyleChoice::Classic,
         ..SynthConfig::default()
     };
     for i in 0..SEQUENCES {
