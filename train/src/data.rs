@@ -108,7 +108,8 @@ impl RunData {
         run_dir: &Path,
         options: &ReadOptions,
     ) -> Result<Option<ScoredSet>> {
-        let Some(shortest) = self.train.iter().min_by_key(|s| s.len()) else {
+        let Some((index, shortest)) = self.train.iter().enumerate().min_by_key(|(_, s)| s.len())
+        else {
             return Ok(None);
         };
         if self.val.sequences.is_empty() {
@@ -118,8 +119,9 @@ impl RunData {
         let root = match source {
             DataSource::Synthetic(synth) => {
                 let config = synth_config(synth.frames, synth.style);
-                let index = self.train.iter().position(|s| s.name == name).unwrap_or(0) as u32;
-                let s = SynthSequence::for_split(&config, synth.seed, SynthSplit::Train, index)?;
+                // Training sequence i is sequence i of the training split.
+                let s =
+                    SynthSequence::for_split(&config, synth.seed, SynthSplit::Train, index as u32)?;
                 let root = run_dir.join("probe-data");
                 write_once(&s, &root)?;
                 root

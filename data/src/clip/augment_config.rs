@@ -114,6 +114,20 @@ impl AugmentConfig {
         }
     }
 
+    /// The full augmentation with every effect in every clip, for tests that need each one.
+    #[cfg(test)]
+    pub(crate) fn every_effect() -> Self {
+        Self {
+            zoom_prob: 1.0,
+            blur_prob: 1.0,
+            motion_blur_prob: 1.0,
+            noise_prob: 1.0,
+            jpeg_prob: 1.0,
+            cutout_prob: 1.0,
+            ..Self::full()
+        }
+    }
+
     /// Checks the settings; the message names the wrong one.
     pub fn validate(&self) -> Result<(), String> {
         let probabilities = [

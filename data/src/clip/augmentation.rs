@@ -189,25 +189,12 @@ fn cutouts(rng: &mut Rng, config: &AugmentConfig) -> [Option<Cutout>; MAX_CUTOUT
 mod tests {
     use super::*;
 
-    /// Every augmentation of the full preset in every clip.
-    fn always() -> AugmentConfig {
-        AugmentConfig {
-            zoom_prob: 1.0,
-            blur_prob: 1.0,
-            motion_blur_prob: 1.0,
-            noise_prob: 1.0,
-            jpeg_prob: 1.0,
-            cutout_prob: 1.0,
-            ..AugmentConfig::full()
-        }
-    }
-
     #[test]
     fn the_further_draws_leave_the_light_ones_and_the_generator_as_they_were() {
         for seed in 0..50 {
             let (mut a, mut b) = (Rng::new(seed), Rng::new(seed));
             let light = Augmentation::sample(&mut a, &AugmentConfig::default());
-            let full = Augmentation::sample(&mut b, &always());
+            let full = Augmentation::sample(&mut b, &AugmentConfig::every_effect());
             assert_eq!(a, b, "the generator moved on alike");
             let first_three = |x: &Augmentation| Augmentation {
                 roll: x.roll,
@@ -228,7 +215,7 @@ mod tests {
 
     #[test]
     fn draws_lie_in_their_ranges() {
-        let config = always();
+        let config = AugmentConfig::every_effect();
         let mut rng = Rng::new(3);
         for _ in 0..200 {
             let a = Augmentation::sample(&mut rng, &config);

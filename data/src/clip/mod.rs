@@ -341,15 +341,7 @@ mod tests {
             input_height: 32,
             input_width: 144,
             clip_len: 3,
-            augment: AugmentConfig {
-                zoom_prob: 1.0,
-                blur_prob: 1.0,
-                motion_blur_prob: 1.0,
-                noise_prob: 1.0,
-                jpeg_prob: 1.0,
-                cutout_prob: 1.0,
-                ..AugmentConfig::full()
-            },
+            augment: AugmentConfig::every_effect(),
             ..ClipConfig::small()
         };
         config.validate().unwrap();
