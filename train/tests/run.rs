@@ -1,7 +1,7 @@
 //! The `train` binary end to end on the tiny preset: a run killed (SIGKILL) after a checkpoint
-//! and resumed with `--resume` continues exactly, and a diverging run stops on non-finite losses
-//! with a clear message and its last checkpoint intact; a resume whose data set has gone names
-//! the run and the data set's folder.
+//! and resumed with `--resume` continues exactly, on one device and on two data-parallel ones,
+//! and a diverging run stops on non-finite losses with a clear message and its last checkpoint
+//! intact; a resume whose data set has gone names the run and the data set's folder.
 
 mod common;
 
@@ -63,15 +63,31 @@ fn checkpoint_step(run: &Path) -> Option<u64> {
 
 #[test]
 fn a_killed_run_resumes_exactly() {
+    killed_run_resumes_exactly(1);
+}
+
+#[test]
+fn a_killed_data_parallel_run_resumes_exactly() {
+    killed_run_resumes_exactly(2);
+}
+
+/// Kills a run of `devices` devices after its first checkpoint, resumes it, and compares every
+/// step's loss with the same run left alone.
+fn killed_run_resumes_exactly(devices: u32) {
+    let on_devices = |out: &Path| {
+        let mut cmd = train(out);
+        cmd.args(["--devices", &devices.to_string()]);
+        cmd
+    };
     let dir = tempfile::tempdir().unwrap();
     let whole = dir.path().join("whole");
-    let status = train(&whole).status().unwrap();
+    let status = on_devices(&whole).status().unwrap();
     assert!(status.success());
     let reference = losses(&whole);
     assert_eq!(reference.len(), 16);
 
     let killed = dir.path().join("killed");
-    let mut child = train(&killed).spawn().unwrap();
+    let mut child = on_devices(&killed).spawn().unwrap();
     let start = Instant::now();
     while checkpoint_step(&killed).is_none_or(|s| s < 4) {
         assert!(
@@ -89,6 +105,7 @@ fn a_killed_run_resumes_exactly() {
     let resumed_from = checkpoint_step(&killed).unwrap();
     assert!(resumed_from < 16, "killed after the end");
 
+    // Without --devices: the resumed run keeps its own number of devices.
     let mut resume = train(&killed);
     resume.arg("--resume");
     let out = resume.output().unwrap();
