@@ -139,6 +139,10 @@ pub struct TrainConfig {
     /// empty banks (runs saved before walks existed).
     #[serde(default)]
     pub walk_clips: usize,
+    /// Walks side by side (`WalkConfig::walks`), rounded up to a multiple of the clips of a
+    /// step; 0 (runs saved before the field existed): one walk per clip of a step.
+    #[serde(default)]
+    pub walks: usize,
     /// Score one training sequence at every validation, beside the validation sequences, so
     /// that memorising shows (runs saved before this did not).
     #[serde(default)]
@@ -227,8 +231,19 @@ impl TrainConfig {
             // Episodes of 8 clips: with two-frame clips, 16 frames, enough to fill the banks'
             // n_m = 8 entries as at inference.
             walk_clips: 8,
+            // Eight walks in turn: consecutive steps come from different sequences, so the
+            // gradient does not follow one sequence and one augmentation for 8 steps.
+            walks: 8,
             score_train_sequence: true,
         }
+    }
+
+    /// Walks side by side: `walks`, at least the clips of a step and rounded up to a multiple
+    /// of them, so that the clip at each place of a step lies on a walk that the same device
+    /// trains at every step.
+    fn walks_side_by_side(&self) -> usize {
+        let per_step = self.devices.max(1) * self.grad_accum.max(1);
+        self.walks.max(1).div_ceil(per_step) * per_step
     }
 
     /// The clip pipeline's settings for this run.
@@ -246,7 +261,7 @@ impl TrainConfig {
             workers: self.workers,
             skip_bad_frames: self.skip_bad_frames,
             walks: (self.walk_clips > 0).then(|| WalkConfig {
-                walks: self.devices.max(1) * self.grad_accum.max(1),
+                walks: self.walks_side_by_side(),
                 clips: self.walk_clips,
             }),
             ..ClipConfig::small()
@@ -399,5 +414,24 @@ mod tests {
         let back: TrainConfig =
             serde_json::from_str(&serde_json::to_string(&fresh).unwrap()).unwrap();
         assert_eq!(back.data, fresh.data);
+    }
+
+    #[test]
+    fn walks_side_by_side_are_whole_steps_and_old_runs_keep_one_per_clip() {
+        let mut config = TrainConfig::for_preset(Preset::Tiny);
+        let walks = |c: &TrainConfig| c.clip_config().walks.map(|w| w.walks);
+        assert_eq!(walks(&config), Some(8));
+        (config.devices, config.grad_accum) = (3, 1);
+        assert_eq!(walks(&config), Some(9));
+        (config.devices, config.grad_accum) = (2, 5);
+        assert_eq!(walks(&config), Some(10));
+        config.walks = 0;
+        assert_eq!(walks(&config), Some(10));
+        config.walk_clips = 0;
+        assert_eq!(walks(&config), None);
+        let state = include_str!("../../checkpoints/small-synth/long-run/state.json");
+        let json: serde_json::Value = serde_json::from_str(state).unwrap();
+        let old: TrainConfig = serde_json::from_value(json["config"].clone()).unwrap();
+        assert_eq!(old.walks, 0);
     }
 }

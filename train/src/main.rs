@@ -179,6 +179,11 @@ struct Cli {
     /// default 8).
     #[arg(long, value_name = "N")]
     walk_clips: Option<usize>,
+    /// Walks side by side, taken in turn (at least, and rounded up to a multiple of, the clips
+    /// of a step): consecutive steps then train different sequences, rather than one sequence
+    /// and one augmentation for a whole episode (1: one walk per clip of a step; default 8).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    walks: Option<u64>,
     /// Augmentation of the training clips: off; light (360° roll, mirror, colour jitter); or
     /// full (light plus vertical zoom, blur, motion blur, sensor noise, JPEG re-encoding and
     /// cut-out). Default: full on the synthetic data, light on --data. May change at --resume.
@@ -352,6 +357,9 @@ fn config_from(cli: &Cli) -> Result<TrainConfig> {
     }
     if let Some(n) = cli.walk_clips {
         c.walk_clips = n;
+    }
+    if let Some(n) = cli.walks {
+        c.walks = n as usize;
     }
     c.score_train_sequence = !cli.no_train_score;
     // Real images vary on their own; the synthetic ones need the full set.

@@ -22,8 +22,8 @@
 //! the clips are trained on every device and joined first; only when all succeeded do the
 //! devices meet in the all-reduce.
 //!
-//! On walks (`omnitrack_data::clip::WalkConfig`, one walk per clip of a step) a clip that
-//! continues its walk's clip of the step before starts from the memory banks that clip left
+//! On walks (`omnitrack_data::clip::WalkConfig`, a multiple of the clips of a step, taken in
+//! turn) a clip that continues its walk's last clip starts from the memory banks that clip left
 //! ([`crate::step::clip_loss`]). Walk `i` is trained by device `i mod N` at every step, so its
 //! banks stay on that device; a walk whose clip lands elsewhere (after a clip left out as
 //! unreadable shifted the stream) starts with empty banks. Checkpoints do not hold the banks,

@@ -97,7 +97,8 @@ pub struct ClipConfig {
 /// episodes one after the other; an episode is `clips` consecutive clips, without gaps or
 /// skips, through one sequence, from a random start, forwards or backwards and with one
 /// augmentation throughout. With `walks` equal to the clips of an optimizer step, the clip at
-/// place i of a step continues the clip at place i of the step before.
+/// place i of a step continues the clip at place i of the step before; with m times as many,
+/// the walks are taken in turn and the clip continues the one at place i, m steps before.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct WalkConfig {
     /// Walks side by side.
