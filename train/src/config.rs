@@ -140,8 +140,8 @@ pub struct TrainConfig {
     #[serde(default)]
     pub walk_clips: usize,
     /// Walks side by side (`WalkConfig::walks`), rounded up to a multiple of the clips of a
-    /// step; 0 (runs saved before the field existed): one walk per clip of a step.
-    #[serde(default)]
+    /// step; runs saved before the field existed had one walk per clip of a step.
+    #[serde(default = "one")]
     pub walks: usize,
     /// Score one training sequence at every validation, beside the validation sequences, so
     /// that memorising shows (runs saved before this did not).
@@ -149,7 +149,8 @@ pub struct TrainConfig {
     pub score_train_sequence: bool,
 }
 
-/// Runs saved before gradient accumulation and several devices took one clip per step.
+/// Runs saved before gradient accumulation and several devices took one clip per step, and
+/// before walks were taken in turn, one walk per clip of a step.
 fn one() -> usize {
     1
 }
@@ -425,13 +426,13 @@ mod tests {
         assert_eq!(walks(&config), Some(9));
         (config.devices, config.grad_accum) = (2, 5);
         assert_eq!(walks(&config), Some(10));
-        config.walks = 0;
+        config.walks = 1;
         assert_eq!(walks(&config), Some(10));
         config.walk_clips = 0;
         assert_eq!(walks(&config), None);
         let state = include_str!("../../checkpoints/small-synth/long-run/state.json");
         let json: serde_json::Value = serde_json::from_str(state).unwrap();
         let old: TrainConfig = serde_json::from_value(json["config"].clone()).unwrap();
-        assert_eq!(old.walks, 0);
+        assert_eq!(old.walks, 1);
     }
 }

@@ -1,7 +1,8 @@
 //! The ExpertTrack Memory learns what it runs: in the default training configuration the clips
-//! follow each other on walks (taken in turn), the memory banks carry from one clip to the next, and the
-//! router's and the gated selector's query and key projections get gradients. A clip that
-//! starts with empty banks reads banks of one entry, which pass those projections none.
+//! follow each other on walks (taken in turn), the memory banks carry from one clip to the
+//! next, and the router's and the gated selector's query and key projections get gradients. A
+//! clip that starts with empty banks reads banks of one entry, which pass those projections
+//! none.
 
 mod common;
 
@@ -85,12 +86,12 @@ fn the_memory_projections_learn_on_walks_and_not_from_empty_banks() {
     // The walks are taken in turn, so the clip that continues walk 0's first one comes one
     // round of walks later.
     let walks = clips.walks.unwrap().walks as u64;
-    let first = ClipLoader::new(sequences.clone(), &clips, 0)
-        .and_then(|mut l| l.next_clip())
-        .unwrap();
-    let second = ClipLoader::new(sequences, &clips, walks)
-        .and_then(|mut l| l.next_clip())
-        .unwrap();
+    let clip_at = |index| {
+        ClipLoader::new(sequences.clone(), &clips, index)
+            .and_then(|mut l| l.next_clip())
+            .unwrap()
+    };
+    let (first, second) = (clip_at(0), clip_at(walks));
     assert!(second.walk.unwrap().follows(&first.walk.unwrap()));
     let criterion = &config.criterion;
     let (_, _, after_first) = clip_loss(&model, criterion, &first, &device, 1, None).unwrap();
