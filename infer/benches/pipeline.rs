@@ -12,16 +12,18 @@
 //! cargo bench -p infer --bench pipeline                                   # small, 60 frames
 //! cargo bench -p infer --bench pipeline -- --checkpoint runs/X/checkpoint --frames 150 --mode auto
 //! cargo bench -p infer --bench pipeline -- --preset tiny
+//! cargo bench -p infer --bench pipeline -- --norm running   # BatchNorms folded (default: frame)
 //! ```
 
 use std::path::PathBuf;
 use std::time::Instant;
 
+use clap::ValueEnum;
 use omnitrack_data::clip::JRDB_EXTEND_FRACTION;
 use omnitrack_data::dataset::ReadOptions;
 use omnitrack_data::dataset::mot::read_mot_sequence;
 use omnitrack_data::synth::{DEFAULT_SEED, SynthConfig, SynthSequence, SynthSplit};
-use omnitrack_infer::network::{InferBackend, NetworkTracker, load};
+use omnitrack_infer::network::{InferBackend, NetworkTracker, NormStatistics, load};
 use omnitrack_infer::run_dir::given_checkpoint;
 use omnitrack_infer::{FrameModel, Mode, ResolvedCheckpoint, TrackOptions, track_sequence};
 use omnitrack_model::Preset;
@@ -31,6 +33,7 @@ struct Options {
     preset: Preset,
     frames: usize,
     mode: Mode,
+    norm: NormStatistics,
 }
 
 fn parse() -> Result<Options, String> {
@@ -39,6 +42,7 @@ fn parse() -> Result<Options, String> {
         preset: Preset::Small,
         frames: 60,
         mode: Mode::Auto,
+        norm: NormStatistics::default(),
     };
     // `cargo bench` passes `--bench` to every bench binary.
     let args: Vec<String> = std::env::args()
@@ -58,6 +62,10 @@ fn parse() -> Result<Options, String> {
             }
             "--frames" => o.frames = value.parse().map_err(|e| format!("--frames: {e}"))?,
             "--mode" => o.mode = value.parse().map_err(|e| format!("--mode: {e}"))?,
+            "--norm" => {
+                o.norm =
+                    NormStatistics::from_str(value, false).map_err(|e| format!("--norm: {e}"))?
+            }
             other => return Err(format!("unknown option {other}")),
         }
     }
@@ -67,7 +75,7 @@ fn parse() -> Result<Options, String> {
 fn model(o: &Options) -> Result<(Box<dyn FrameModel>, String), String> {
     match &o.checkpoint {
         Some(checkpoint) => Ok((
-            load(checkpoint).map_err(|e| e.to_string())?,
+            load(checkpoint, o.norm).map_err(|e| e.to_string())?,
             checkpoint.to_string(),
         )),
         None => {
@@ -77,7 +85,7 @@ fn model(o: &Options) -> Result<(Box<dyn FrameModel>, String), String> {
                 .config()
                 .init::<InferBackend>(&device)
                 .map_err(|e| e.to_string())?;
-            let tracker = NetworkTracker::new(network, JRDB_EXTEND_FRACTION, device);
+            let tracker = NetworkTracker::new(network, JRDB_EXTEND_FRACTION, o.norm, device);
             Ok((Box::new(tracker), format!("untrained {}", o.preset.name())))
         }
     }
@@ -108,8 +116,9 @@ fn run() -> Result<(), String> {
         .map_err(|e| e.to_string())?;
     let seconds = start.elapsed().as_secs_f64();
     println!(
-        "{name}, mode {:?}, {}x{} frames: {:.1} ms per frame, {:.2} frames/s ({} result rows)",
+        "{name}, mode {:?}, norm {:?}, {}x{} frames: {:.1} ms per frame, {:.2} frames/s ({} result rows)",
         o.mode,
+        o.norm,
         sequence.width,
         sequence.height,
         1e3 * seconds / o.frames as f64,

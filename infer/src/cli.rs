@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use clap::Parser;
 use omnitrack_data::dataset::Format;
 use omnitrack_infer::Mode;
+use omnitrack_infer::network::NormStatistics;
 
 /// Tracks every sequence of a panoramic data set with a trained OmniTrack++ network and writes
 /// one `<seq>.txt` result file per sequence; when the data set has ground truth, prints the
@@ -47,6 +48,13 @@ pub struct Cli {
     #[arg(long, value_name = "e2e|tbd|ensemble|auto", default_value = "auto")]
     pub mode: Mode,
 
+    /// Statistics the backbone's BatchNorms normalise each frame with: `frame` (its own, as
+    /// training at batch 1 did) or `running` (the averages saved with the network, folded into
+    /// the convolutions: a little faster, and the same on frames like the training ones). On
+    /// the held-out families `frame` scores far higher (docs/results.md, "BatchNorm at batch 1").
+    #[arg(long, value_name = "frame|running", value_enum, default_value_t = NormStatistics::Frame)]
+    pub norm: NormStatistics,
+
     /// Also write every frame with its tracks drawn (box, id, recent trajectory) as
     /// `<out>/vis/<seq>/<frame:06>.png`.
     #[arg(long)]
@@ -84,6 +92,7 @@ mod tests {
         assert_eq!(cli.mode, Mode::Auto);
         assert!(cli.input.is_none() && cli.format.is_none() && !cli.visualize);
         assert!(!cli.skip_bad_frames);
+        assert_eq!(cli.norm, NormStatistics::Frame);
         let cli = Cli::try_parse_from([
             "infer",
             "--mode",
@@ -94,13 +103,17 @@ mod tests {
             "a,b",
             "--visualize",
             "--skip-bad-frames",
+            "--norm",
+            "running",
         ])
         .unwrap();
         assert!(cli.skip_bad_frames);
+        assert_eq!(cli.norm, NormStatistics::Running);
         assert_eq!(cli.mode, Mode::Tbd);
         assert_eq!(cli.format, Some(Format::Jrdb));
         assert_eq!(cli.seqs, ["a", "b"]);
         assert!(Cli::try_parse_from(["infer", "--mode", "fast"]).is_err());
         assert!(Cli::try_parse_from(["infer", "--format", "kitti"]).is_err());
+        assert!(Cli::try_parse_from(["infer", "--norm", "batch"]).is_err());
     }
 }

@@ -62,7 +62,7 @@ fn run(cli: &Cli) -> Result<()> {
     }
     let runs = Path::new(RUNS_DIR);
     let checkpoint = run_dir::resolve_checkpoint(cli.checkpoint.as_deref(), runs)?;
-    let mut model = network::load(&checkpoint)?;
+    let mut model = network::load(&checkpoint, cli.norm)?;
     let out = cli
         .out
         .clone()

@@ -53,6 +53,18 @@ mod backend {
     pub(super) const GPU: Option<&str> = Some("cuda");
 }
 
+/// Which statistics the backbone's BatchNorms normalise a frame with at inference.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum NormStatistics {
+    /// The frame's own, as batch-1 training normalised every frame. On worlds unlike the
+    /// training frames this scores far higher (docs/results.md, "BatchNorm at batch 1").
+    #[default]
+    Frame,
+    /// The running averages saved with the network, folded into the convolutions: one pass
+    /// fewer per layer, the same function on frames like the training ones.
+    Running,
+}
+
 /// The part of a run's configuration inference needs (written by `train` in `state.json`).
 #[derive(Debug, Clone, Deserialize)]
 pub struct NetworkSettings {
@@ -82,9 +94,17 @@ pub struct NetworkTracker<B: Backend> {
 
 impl<B: TrackerBackend> NetworkTracker<B> {
     /// Wraps a network whose frames are extended by `extend_fraction` of their width; its
-    /// BatchNorms are folded into the convolutions for inference.
-    pub fn new(model: OmniTrack<B>, extend_fraction: f64, device: B::Device) -> Self {
-        let model = model.fold_batchnorm();
+    /// BatchNorms normalise with the `norm` statistics.
+    pub fn new(
+        model: OmniTrack<B>,
+        extend_fraction: f64,
+        norm: NormStatistics,
+        device: B::Device,
+    ) -> Self {
+        let model = match norm {
+            NormStatistics::Frame => model.with_frame_statistics(),
+            NormStatistics::Running => model.fold_batchnorm(),
+        };
         let [h, w] = model.input_size();
         let clip = ClipConfig {
             input_height: h,
@@ -252,8 +272,8 @@ fn network_error(e: impl std::fmt::Display) -> InferError {
 }
 
 /// Loads the network of a checkpoint (`model.mpk` + `state.json`, as `train` writes them) on
-/// the binaries' backend.
-pub fn load(checkpoint: &ResolvedCheckpoint) -> Result<Box<dyn FrameModel>> {
+/// the binaries' backend, normalising with the `norm` statistics.
+pub fn load(checkpoint: &ResolvedCheckpoint, norm: NormStatistics) -> Result<Box<dyn FrameModel>> {
     let device = Default::default();
     if let Some(gpu) = GPU_BACKEND {
         omnitrack_model::device::probe::<InferBackend>(gpu, &device).map_err(network_error)?;
@@ -262,15 +282,16 @@ pub fn load(checkpoint: &ResolvedCheckpoint) -> Result<Box<dyn FrameModel>> {
         Some(folder) => CheckpointFiles::read(folder)?,
         None => CheckpointFiles::shipped(),
     };
-    Ok(Box::new(files.tracker::<InferBackend>(&device)?))
+    Ok(Box::new(files.tracker::<InferBackend>(norm, &device)?))
 }
 
 /// Loads a checkpoint folder's network on any backend.
 pub fn load_tracker<B: TrackerBackend>(
     checkpoint: &Path,
+    norm: NormStatistics,
     device: &B::Device,
 ) -> Result<NetworkTracker<B>> {
-    CheckpointFiles::read(checkpoint)?.tracker(device)
+    CheckpointFiles::read(checkpoint)?.tracker(norm, device)
 }
 
 /// The two files of a checkpoint, read, with the paths their errors name.
@@ -312,8 +333,12 @@ impl CheckpointFiles {
         }
     }
 
-    /// The network these files describe and hold, on `device`.
-    pub fn tracker<B: TrackerBackend>(self, device: &B::Device) -> Result<NetworkTracker<B>> {
+    /// The network these files describe and hold, on `device`, normalising with `norm`.
+    pub fn tracker<B: TrackerBackend>(
+        self,
+        norm: NormStatistics,
+        device: &B::Device,
+    ) -> Result<NetworkTracker<B>> {
         let fail = |path: &Path, message: String| InferError::Network {
             path: path.to_path_buf(),
             message,
@@ -333,6 +358,7 @@ impl CheckpointFiles {
         Ok(NetworkTracker::new(
             model,
             state.config.extend_fraction,
+            norm,
             device.clone(),
         ))
     }
@@ -352,7 +378,7 @@ mod tests {
         config.use_flexitrack = false;
         let device = Default::default();
         let model = config.init::<NdArray<f32>>(&device).unwrap();
-        let mut tracker = NetworkTracker::new(model, 0.1, device);
+        let mut tracker = NetworkTracker::new(model, 0.1, NormStatistics::Running, device);
         tracker.begin_sequence(256, 64).unwrap();
         let anchor = BBox::new(40.0, 10.0, 12.0, 30.0);
         let live: Vec<LiveTracklet<'_>> = (1..=2)
@@ -394,7 +420,8 @@ mod tests {
         let on_disk = CheckpointFiles::read(&root.join(SHIPPED_CHECKPOINT)).unwrap();
         let built_in = CheckpointFiles::shipped();
         assert!(on_disk.state == built_in.state && on_disk.model == built_in.model);
-        if let Err(e) = built_in.tracker::<NdArray<f32>>(&Default::default()) {
+        if let Err(e) = built_in.tracker::<NdArray<f32>>(NormStatistics::Frame, &Default::default())
+        {
             panic!("{e}");
         }
     }
@@ -404,7 +431,10 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let tiny = Preset::Tiny.config();
         checkpoint(dir.path(), &tiny, &tiny);
-        assert!(load_tracker::<NdArray<f32>>(dir.path(), &Default::default()).is_ok());
+        assert!(
+            load_tracker::<NdArray<f32>>(dir.path(), NormStatistics::Frame, &Default::default())
+                .is_ok()
+        );
         // One decoder layer more: Burn's own loading would panic on the list length.
         let mut deeper = tiny.clone();
         deeper.decoder.layers += 1;
@@ -415,7 +445,11 @@ mod tests {
         classes.denoising.num_classes += 1;
         for saved in [deeper, classes] {
             checkpoint(dir.path(), &tiny, &saved);
-            let Err(err) = load_tracker::<NdArray<f32>>(dir.path(), &Default::default()) else {
+            let Err(err) = load_tracker::<NdArray<f32>>(
+                dir.path(),
+                NormStatistics::Frame,
+                &Default::default(),
+            ) else {
                 panic!("a record of another network was loaded");
             };
             let msg = err.to_string();
@@ -425,7 +459,9 @@ mod tests {
             );
         }
         fs::write(dir.path().join("model.mpk"), b"not a record").unwrap();
-        let Err(err) = load_tracker::<NdArray<f32>>(dir.path(), &Default::default()) else {
+        let Err(err) =
+            load_tracker::<NdArray<f32>>(dir.path(), NormStatistics::Frame, &Default::default())
+        else {
             panic!("garbage was loaded");
         };
         assert!(err.to_string().contains("not a network record"), "{err}");
@@ -443,12 +479,17 @@ mod tests {
             "hashes": RecordHashes::of(&[("model.mpk", &bytes)]),
         });
         fs::write(dir.path().join("state.json"), state.to_string()).unwrap();
-        assert!(load_tracker::<NdArray<f32>>(dir.path(), &Default::default()).is_ok());
+        assert!(
+            load_tracker::<NdArray<f32>>(dir.path(), NormStatistics::Frame, &Default::default())
+                .is_ok()
+        );
         // A bit in the middle of the weights: the layout still fits.
         let middle = bytes.len() / 2;
         bytes[middle] ^= 0x10;
         fs::write(&path, &bytes).unwrap();
-        let Err(err) = load_tracker::<NdArray<f32>>(dir.path(), &Default::default()) else {
+        let Err(err) =
+            load_tracker::<NdArray<f32>>(dir.path(), NormStatistics::Frame, &Default::default())
+        else {
             panic!("a damaged record was loaded");
         };
         let msg = err.to_string();
@@ -462,7 +503,10 @@ mod tests {
             serde_json::json!({"config": {"model": tiny, "extend_fraction": 0.1}}).to_string(),
         )
         .unwrap();
-        assert!(load_tracker::<NdArray<f32>>(dir.path(), &Default::default()).is_ok());
+        assert!(
+            load_tracker::<NdArray<f32>>(dir.path(), NormStatistics::Frame, &Default::default())
+                .is_ok()
+        );
     }
 
     #[test]

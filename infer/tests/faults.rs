@@ -29,7 +29,7 @@ fn shipped_checkpoint() -> PathBuf {
 }
 
 /// Small synthetic test sequences in the MOTChallenge layout, of the classic world the shipped
-/// network was trained on, so that it finds people in every one.
+/// network was first trained on, so that it finds people in every one.
 fn dataset(root: &Path) {
     let config = SynthConfig {
         width: 256,

@@ -303,6 +303,13 @@ impl<B: Backend> OmniTrack<B> {
         self
     }
 
+    /// The network for inference with every frame normalised by its own statistics
+    /// ([`ResNet::with_frame_statistics`]), as batch-1 training normalised it.
+    pub fn with_frame_statistics(mut self) -> Self {
+        self.backbone = self.backbone.with_frame_statistics();
+        self
+    }
+
     /// Whether FlexiTrack instances are fed back (the ablation switch).
     pub fn uses_flexitrack(&self) -> bool {
         self.use_flexitrack

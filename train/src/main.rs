@@ -121,7 +121,8 @@ struct Cli {
     validate_every: Option<f64>,
     /// Training frames over which the backbone's BatchNorm statistics are re-estimated before
     /// each validation and the last checkpoint (0: keep the running averages of training).
-    /// With --resume it replaces the run's setting.
+    /// `infer --norm running` uses them; validation, like `infer` by default, normalises each
+    /// frame with its own statistics. With --resume it replaces the run's setting.
     #[arg(long)]
     bn_calibration_frames: Option<usize>,
     /// Leave out training clips with a frame that cannot be read (a corrupt or missing image)

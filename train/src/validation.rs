@@ -5,7 +5,7 @@ use std::path::Path;
 
 use omnitrack_eval::{Options, Summary, evaluate_dirs};
 use omnitrack_infer::Mode;
-use omnitrack_infer::network::NetworkTracker;
+use omnitrack_infer::network::{NetworkTracker, NormStatistics};
 use omnitrack_infer::{TrackOptions, track_dataset};
 use omnitrack_model::OmniTrack;
 use omnitrack_model::ops::TrackerBackend;
@@ -22,7 +22,9 @@ pub(crate) fn validate<B: TrackerBackend>(
     mode: Mode,
     out_dir: &Path,
 ) -> Result<Summary> {
-    let mut tracker = NetworkTracker::new(model, extend_fraction, device.clone());
+    // As `infer` tracks by default, so that `best/` is the network `infer` scores best.
+    let norm = NormStatistics::default();
+    let mut tracker = NetworkTracker::new(model, extend_fraction, norm, device.clone());
     track_dataset(
         &mut tracker,
         &set.sequences,

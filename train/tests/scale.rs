@@ -136,7 +136,10 @@ fn ablations_are_saved_with_the_network_and_infer_builds_it_from_the_checkpoint(
     assert_eq!(model["dssm"]["ssm"], true);
     assert_eq!(model["query_selection"], false);
     let checkpoint = dir.path().join("checkpoint");
-    let loaded =
-        omnitrack_infer::network::load_tracker::<NdArray>(&checkpoint, &Default::default());
+    let loaded = omnitrack_infer::network::load_tracker::<NdArray>(
+        &checkpoint,
+        omnitrack_infer::network::NormStatistics::Frame,
+        &Default::default(),
+    );
     assert!(loaded.is_ok(), "{:?}", loaded.err());
 }

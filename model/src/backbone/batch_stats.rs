@@ -18,12 +18,32 @@ use burn::prelude::*;
 /// - `x`: `[batch, channels, height, width]`
 /// - output: the same
 pub(crate) fn batch_norm_train<B: Backend>(bn: &BatchNorm<B>, x: Tensor<B, 4>) -> Tensor<B, 4> {
+    normalise_by_batch(bn, x, true)
+}
+
+/// BatchNorm of `x` with its own statistics, leaving `bn`'s running averages as they are: at
+/// inference, each frame is normalised as batch-1 training normalised it.
+///
+/// # Shapes
+/// - `x`: `[batch, channels, height, width]`
+/// - output: the same
+pub(crate) fn batch_norm_own<B: Backend>(bn: &BatchNorm<B>, x: Tensor<B, 4>) -> Tensor<B, 4> {
+    normalise_by_batch(bn, x, false)
+}
+
+fn normalise_by_batch<B: Backend>(
+    bn: &BatchNorm<B>,
+    x: Tensor<B, 4>,
+    update_running_averages: bool,
+) -> Tensor<B, 4> {
     let [n, c, h, w] = x.dims();
     let rows = x.reshape([n * c, h * w]);
     let mean = channel_mean(rows.clone(), n, c);
     let centred = rows.clone() - per_row(mean.clone(), n);
     let var = channel_mean(centred.square(), n, c);
-    update_running(bn, mean.clone(), var.clone());
+    if update_running_averages {
+        update_running(bn, mean.clone(), var.clone());
+    }
 
     let scale = bn.gamma.val() / (var + bn.epsilon).sqrt();
     let shift = bn.beta.val() - mean * scale.clone();

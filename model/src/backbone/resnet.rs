@@ -184,6 +184,14 @@ impl<B: Backend> ResNet<B> {
         self
     }
 
+    /// Normalises every frame with its own statistics at inference
+    /// ([`BatchNormMode::FrameStats`]), as batch-1 training did, instead of the running
+    /// averages; the norms cannot be folded then.
+    pub fn with_frame_statistics(mut self) -> Self {
+        self.norm_mode = BatchNormMode::FrameStats;
+        self
+    }
+
     /// Folds every BatchNorm's running statistics, γ and β into the convolution before it, once,
     /// and skips the norms from then on ([`BatchNormMode::Folded`]): the network computes the
     /// same function as inference with running statistics, with fewer passes over the
@@ -400,6 +408,41 @@ mod tests {
                 .into_data()
                 .assert_approx_eq::<f32>(&b.into_data(), Tolerance::absolute(1e-5 * scale));
         }
+    }
+
+    /// Inference with frame statistics computes what a batch-1 training forward computes, and
+    /// differs from inference with the running averages.
+    #[test]
+    fn frame_statistics_at_inference_equal_the_training_forward() {
+        let device = Default::default();
+        TestAutodiff::seed(&device, 3);
+        let net = ResNetConfig::new(ResNetDepth::R18)
+            .with_base_width(4)
+            .init::<TestAutodiff>(&device)
+            .unwrap();
+        let x = Tensor::<TestAutodiff, 4>::random(
+            [1, 3, 64, 96],
+            Distribution::Normal(0.3, 0.8),
+            &device,
+        );
+        let training = net.forward(x.clone());
+        let inference = net.valid();
+        let running = inference
+            .clone()
+            .fold_batchnorm()
+            .forward(x.clone().inner());
+        let frame = inference.with_frame_statistics().forward(x.inner());
+        assert_eq!(
+            net.clone().valid().with_frame_statistics().norm_mode(),
+            BatchNormMode::FrameStats
+        );
+        for (t, f) in [(training.s3, &frame.s3), (training.s5, &frame.s5)] {
+            t.inner()
+                .into_data()
+                .assert_approx_eq::<f32>(&f.clone().into_data(), Tolerance::absolute(1e-5));
+        }
+        let gap = (frame.s5 - running.s5).abs().max().into_scalar();
+        assert!(gap > 1e-2, "running averages gave the same S5 (gap {gap})");
     }
 
     fn grads_reach_all(mode: BatchNormMode) {
