@@ -404,9 +404,15 @@ mod tests {
     fn the_shipped_logs_are_rewritten_byte_for_byte() {
         let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../checkpoints/small-synth");
         let dir = tempfile::tempdir().unwrap();
-        for name in ["train.csv", "val.csv"] {
-            let bytes = fs::read(shipped.join(name)).unwrap();
-            let path = dir.path().join(name);
+        for file in [
+            "train.csv",
+            "val.csv",
+            "classic-ft/train.csv",
+            "classic-ft/val.csv",
+        ] {
+            let bytes = fs::read(shipped.join(file)).unwrap();
+            let name = file.replace('/', "-");
+            let path = dir.path().join(&name);
             fs::write(&path, &bytes).unwrap();
             let columns = LogTable::read(&path).unwrap().columns;
             let columns: Vec<&str> = columns.iter().map(String::as_str).collect();

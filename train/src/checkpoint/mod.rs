@@ -388,13 +388,13 @@ mod tests {
         assert_eq!(read_hashes, Some(hashes));
     }
 
-    /// The shipped checkpoint's `state.json` is of the first format: its elapsed seconds are
-    /// inside `config`, with the unused `epoch` and `rng_state` beside them.
+    /// The shipped checkpoint's two earlier runs saved `state.json` in the first format: its
+    /// elapsed seconds are inside `config`, with the unused `epoch` and `rng_state` beside them.
     #[test]
-    fn the_shipped_checkpoint_state_loads_through_the_migration() {
+    fn the_first_format_state_loads_through_the_migration() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../checkpoints/small-synth");
         for path in [
-            root.join(STATE_FILE),
+            root.join("classic-ft").join(STATE_FILE),
             root.join("long-run").join(STATE_FILE),
         ] {
             let text = fs::read_to_string(&path).unwrap();
@@ -422,11 +422,11 @@ mod tests {
             let again = read_state(&dir.path().join(STATE_FILE)).unwrap();
             assert_eq!(json(&again), json(&state));
         }
-        let shipped = read_state(&root.join(STATE_FILE)).unwrap();
-        assert_eq!(shipped.step, 1620);
-        assert_eq!(shipped.seconds, 1499.205811861);
+        let classic = read_state(&root.join("classic-ft").join(STATE_FILE)).unwrap();
+        assert_eq!(classic.step, 1620);
+        assert_eq!(classic.seconds, 1499.205811861);
         assert_eq!(
-            shipped.best,
+            classic.best,
             Some(BestValidation {
                 step: 1620,
                 hota: 0.6431789033308211
