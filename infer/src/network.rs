@@ -399,6 +399,10 @@ mod tests {
         assert!(!out.candidates.is_empty());
     }
 
+    fn load_on_cpu(dir: &Path) -> Result<NetworkTracker<NdArray<f32>>> {
+        load_tracker(dir, NormStatistics::Frame, &Default::default())
+    }
+
     /// A checkpoint folder whose `state.json` describes `described` and whose `model.mpk` holds
     /// a network of `saved`.
     fn checkpoint(dir: &Path, described: &OmniTrackConfig, saved: &OmniTrackConfig) {
@@ -431,10 +435,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let tiny = Preset::Tiny.config();
         checkpoint(dir.path(), &tiny, &tiny);
-        assert!(
-            load_tracker::<NdArray<f32>>(dir.path(), NormStatistics::Frame, &Default::default())
-                .is_ok()
-        );
+        assert!(load_on_cpu(dir.path()).is_ok());
         // One decoder layer more: Burn's own loading would panic on the list length.
         let mut deeper = tiny.clone();
         deeper.decoder.layers += 1;
@@ -445,11 +446,7 @@ mod tests {
         classes.denoising.num_classes += 1;
         for saved in [deeper, classes] {
             checkpoint(dir.path(), &tiny, &saved);
-            let Err(err) = load_tracker::<NdArray<f32>>(
-                dir.path(),
-                NormStatistics::Frame,
-                &Default::default(),
-            ) else {
+            let Err(err) = load_on_cpu(dir.path()) else {
                 panic!("a record of another network was loaded");
             };
             let msg = err.to_string();
@@ -459,9 +456,7 @@ mod tests {
             );
         }
         fs::write(dir.path().join("model.mpk"), b"not a record").unwrap();
-        let Err(err) =
-            load_tracker::<NdArray<f32>>(dir.path(), NormStatistics::Frame, &Default::default())
-        else {
+        let Err(err) = load_on_cpu(dir.path()) else {
             panic!("garbage was loaded");
         };
         assert!(err.to_string().contains("not a network record"), "{err}");
@@ -479,17 +474,12 @@ mod tests {
             "hashes": RecordHashes::of(&[("model.mpk", &bytes)]),
         });
         fs::write(dir.path().join("state.json"), state.to_string()).unwrap();
-        assert!(
-            load_tracker::<NdArray<f32>>(dir.path(), NormStatistics::Frame, &Default::default())
-                .is_ok()
-        );
+        assert!(load_on_cpu(dir.path()).is_ok());
         // A bit in the middle of the weights: the layout still fits.
         let middle = bytes.len() / 2;
         bytes[middle] ^= 0x10;
         fs::write(&path, &bytes).unwrap();
-        let Err(err) =
-            load_tracker::<NdArray<f32>>(dir.path(), NormStatistics::Frame, &Default::default())
-        else {
+        let Err(err) = load_on_cpu(dir.path()) else {
             panic!("a damaged record was loaded");
         };
         let msg = err.to_string();
@@ -503,10 +493,7 @@ mod tests {
             serde_json::json!({"config": {"model": tiny, "extend_fraction": 0.1}}).to_string(),
         )
         .unwrap();
-        assert!(
-            load_tracker::<NdArray<f32>>(dir.path(), NormStatistics::Frame, &Default::default())
-                .is_ok()
-        );
+        assert!(load_on_cpu(dir.path()).is_ok());
     }
 
     #[test]
