@@ -35,9 +35,10 @@ pub enum BatchNormMode {
 }
 
 /// A convolution and the BatchNorm after it. Without autodiff (inference) the BatchNorm uses
-/// its running statistics in every mode but [`BatchNormMode::FrameStats`], so it is folded into the convolution's kernel and
-/// bias: one convolution instead of a convolution and four broadcast element-wise passes over
-/// its output, which took about a quarter of a small-preset inference frame on Flex.
+/// its running statistics in every mode but [`BatchNormMode::FrameStats`], so it is folded
+/// into the convolution's kernel and bias: one convolution instead of a convolution and four
+/// broadcast element-wise passes over its output, which took about a quarter of a
+/// small-preset inference frame on Flex.
 ///
 /// # Shapes
 /// - `x`: `[batch, in_channels, height, width]`
@@ -84,8 +85,9 @@ fn folded<B: Backend>(conv: &Conv2d<B>, bn: &BatchNorm<B>) -> Conv2d<B> {
     }
 }
 
-/// BatchNorm in the given mode (under autodiff, or `FrameStats` at inference); `FrozenStats` and `Frozen` apply the
-/// running statistics as a per-channel affine map so no statistics are computed or updated.
+/// BatchNorm in the given mode (under autodiff, or `FrameStats` at inference); `FrozenStats`
+/// and `Frozen` apply the running statistics as a per-channel affine map so no statistics are
+/// computed or updated.
 fn norm<B: Backend>(bn: &BatchNorm<B>, x: Tensor<B, 4>, mode: BatchNormMode) -> Tensor<B, 4> {
     match mode {
         BatchNormMode::Batch => batch_norm_train(bn, x),

@@ -431,11 +431,9 @@ mod tests {
             .clone()
             .fold_batchnorm()
             .forward(x.clone().inner());
-        let frame = inference.with_frame_statistics().forward(x.inner());
-        assert_eq!(
-            net.clone().valid().with_frame_statistics().norm_mode(),
-            BatchNormMode::FrameStats
-        );
+        let framed = inference.with_frame_statistics();
+        assert_eq!(framed.norm_mode(), BatchNormMode::FrameStats);
+        let frame = framed.forward(x.inner());
         for (t, f) in [(training.s3, &frame.s3), (training.s5, &frame.s5)] {
             t.inner()
                 .into_data()
