@@ -279,7 +279,7 @@ fn synth(args: &SynthArgs) -> Result<()> {
     for i in 0..args.sequences {
         let sequence = SynthSequence::for_split(&config, args.seed, split, i)?;
         bar.set_message(sequence.name().to_string());
-        bar.suspend(|| eprintln!("{}: {}", sequence.name(), sequence.scenery().name()));
+        bar.suspend(|| eprintln!("{}: {}", sequence.name(), sequence.family()));
         // Frames finish on several threads; counting them one by one keeps the bar monotonic.
         sequence.write_mot(&args.out.join(sequence.name()), &|_| bar.inc(1))?;
         if args.preview {

@@ -9,7 +9,7 @@ use super::backdrop::Backdrop;
 use super::config::{SynthConfig, SynthSplit, sequence_name, sequence_seed};
 use super::render::{self, Camera, World};
 use super::scene::Scene;
-use super::style::{Scenery, WorldStyle};
+use super::style::WorldStyle;
 use crate::error::{DataError, Result};
 use crate::rng::{Rng, mix64};
 use crate::sequence::{Annotation, Frame, ImageSource, RenderFrame, Sequence};
@@ -67,9 +67,14 @@ impl SynthSequence {
         )
     }
 
-    /// The surroundings family it was drawn in.
-    pub fn scenery(&self) -> Scenery {
-        self.style.scenery
+    /// The world family it was drawn in, as `data synth --style` names it: `classic` for the
+    /// generator's first world (whose scenery is a campus), else its surroundings family.
+    pub fn family(&self) -> &'static str {
+        if self.style.classic {
+            "classic"
+        } else {
+            self.style.scenery.name()
+        }
     }
 
     /// The sequence name.
@@ -198,6 +203,7 @@ mod tests {
     use std::path::Path;
 
     use crate::synth::config::small_test_config as small;
+    use crate::synth::style::{Scenery, StyleChoice};
 
     #[test]
     fn bad_knobs_are_rejected() {
@@ -301,6 +307,22 @@ mod tests {
         assert_eq!(seq.frames[3].annotations, anns);
         assert_eq!(seq.frames[3].image.load().unwrap(), img);
         seq.validate(Path::new("m")).unwrap();
+    }
+
+    #[test]
+    fn the_family_names_the_classic_world_and_the_surroundings() {
+        let classic = SynthConfig {
+            style: StyleChoice::Classic,
+            ..small()
+        };
+        let sequence = SynthSequence::for_split(&classic, 3, SynthSplit::Test, 0).unwrap();
+        assert_eq!(sequence.family(), "classic");
+        let wall = SynthConfig {
+            style: StyleChoice::Scenery(Scenery::Wall),
+            ..small()
+        };
+        let sequence = SynthSequence::for_split(&wall, 3, SynthSplit::Test, 0).unwrap();
+        assert_eq!(sequence.family(), "wall");
     }
 
     #[test]
