@@ -407,6 +407,8 @@ mod tests {
         for file in [
             "train.csv",
             "val.csv",
+            "varied-ft32/train.csv",
+            "varied-ft32/val.csv",
             "classic-ft/train.csv",
             "classic-ft/val.csv",
         ] {
