@@ -52,7 +52,7 @@ pub struct Cli {
     /// training at batch 1 did) or `running` (the averages saved with the network, folded into
     /// the convolutions: a little faster, and the same on frames like the training ones). On
     /// the held-out families `frame` scores far higher (docs/results.md, "BatchNorm at batch 1").
-    #[arg(long, value_name = "frame|running", value_enum, default_value_t = NormStatistics::Frame)]
+    #[arg(long, value_name = "frame|running", value_enum, default_value_t = NormStatistics::default())]
     pub norm: NormStatistics,
 
     /// Also write every frame with its tracks drawn (box, id, recent trajectory) as
