@@ -100,13 +100,13 @@ struct SynthArgs {
     #[arg(long, default_value_t = DEFAULT_SEED)]
     seed: u64,
     /// Which split's sequences to make: train and test share their families of surroundings
-    /// and body models; heldout uses families that neither uses (corridor and wall
-    /// surroundings, the bulky body).
+    /// and body models (train adds patchwork to 30 % of its sequences); heldout uses families
+    /// that neither uses (corridor and wall surroundings, the bulky body).
     #[arg(long, value_enum, default_value_t = Split::Train)]
     split: Split,
     /// World family: random (drawn per sequence from the split's families), one surroundings
-    /// family (field, street, campus, corridor, wall; people and camera still vary), or classic
-    /// (the generator's first, fixed world, as earlier releases drew it).
+    /// family (field, street, campus, corridor, wall, patchwork; people and camera still vary),
+    /// or classic (the generator's first, fixed world, as earlier releases drew it).
     #[arg(long, default_value = "random")]
     style: StyleChoice,
     /// Mean number of people in view at once.

@@ -56,8 +56,9 @@ struct Cli {
     /// no training sequence uses), scored at every validation beside it (0: none).
     #[arg(long, default_value_t = 2)]
     heldout_sequences: u32,
-    /// Synthetic data: world family, as `data synth --style`: random (per sequence), one
-    /// surroundings family (field, street, campus, corridor, wall) or classic.
+    /// Synthetic data: world family, as `data synth --style`: random (per sequence; 30 % of the
+    /// training sequences are patchwork), one surroundings family (field, street, campus,
+    /// corridor, wall, patchwork) or classic.
     #[arg(long, default_value = "random")]
     style: StyleChoice,
     /// Do not score a training sequence at every validation. By default its HOTA is printed

@@ -21,6 +21,21 @@ enum BlockKind {
     Wall,
     /// A wall with a door up to 2.1 m (the door in `window`'s colour).
     Door,
+    /// Bands of `colour` and `window` (vertical or horizontal), `period` metres apart.
+    Stripes {
+        vertical: bool,
+    },
+    /// A checkerboard of `colour` and `window` with squares of `period` metres.
+    Checks,
+    /// `colour` mottled into `window` by fractal noise of feature size `period` metres.
+    Mottled,
+}
+
+impl BlockKind {
+    /// The kinds only `patchwork` draws, textured in two random colours.
+    fn is_patch(self) -> bool {
+        matches!(self, Self::Stripes { .. } | Self::Checks | Self::Mottled)
+    }
 }
 
 /// What the ground is made of.
@@ -40,6 +55,8 @@ enum Overhead {
     Sky,
     /// A ceiling this high above the ground (metres), with light panels.
     Ceiling(f64),
+    /// A canopy this high above the ground (metres), `zenith` mottled by noise.
+    Canopy(f64),
 }
 
 /// How one scenery family draws its ring: the share of each block kind (out of 20) with its
@@ -71,6 +88,18 @@ const STREET: Recipe = Recipe {
     ],
     width: (0.05, 0.3),
 };
+/// Heights of patchwork blocks are drawn per sequence (see [`Backdrop::patchwork`]).
+const PATCHWORK: Recipe = Recipe {
+    kinds: &[
+        (BlockKind::Stripes { vertical: true }, 4, (3.0, 60.0)),
+        (BlockKind::Stripes { vertical: false }, 3, (3.0, 60.0)),
+        (BlockKind::Checks, 4, (3.0, 60.0)),
+        (BlockKind::Mottled, 5, (3.0, 60.0)),
+        (BlockKind::Building, 2, (3.0, 60.0)),
+        (BlockKind::Trees, 2, (3.0, 40.0)),
+    ],
+    width: (0.03, 0.6),
+};
 
 /// One stretch of the skyline.
 #[derive(Debug, Clone, Copy)]
@@ -78,6 +107,8 @@ struct Block {
     kind: BlockKind,
     colour: [f64; 3],
     window: [f64; 3],
+    /// Texture period of the patchwork kinds (metres).
+    period: f64,
 }
 
 /// Sky, skyline and ground of one sequence, plus its lighting.
@@ -111,6 +142,7 @@ impl Backdrop {
             Scenery::Field => (&FIELD, rng.uniform(30.0, 45.0), Ground::Grass),
             Scenery::Street => (&STREET, rng.uniform(9.0, 15.0), Ground::Asphalt),
             Scenery::Corridor | Scenery::Wall => return Self::indoor(rng, scenery),
+            Scenery::Patchwork => return Self::patchwork(rng),
             Scenery::Campus => (&CAMPUS, 25.0, Ground::Tiles),
         };
         let (blocks, block_of, skyline) = sample_skyline(rng, recipe);
@@ -209,6 +241,40 @@ impl Backdrop {
         }
     }
 
+    /// Random surfaces at a random distance, under sky or a canopy, on a random ground.
+    fn patchwork(rng: &mut Rng) -> Self {
+        // Log-uniform, so near rings are as common as far ones.
+        let distance = (rng.uniform(3f64.ln(), 40f64.ln())).exp();
+        let (blocks, block_of, skyline) = sample_skyline(rng, &PATCHWORK);
+        let ground_kind = pick_ground(rng);
+        let canopy = rng.chance(0.35);
+        let grey = rng.uniform(60.0, 230.0);
+        Self {
+            skyline,
+            block_of,
+            blocks,
+            ground: random_colour(rng),
+            ground_kind,
+            overhead: if canopy {
+                Overhead::Canopy(rng.uniform(2.5, 8.0))
+            } else {
+                Overhead::Sky
+            },
+            distance,
+            tile: rng.uniform(0.3, 2.0),
+            grout: rng.uniform(0.4, 0.95),
+            zenith: if canopy {
+                random_colour(rng)
+            } else {
+                [grey * 0.6, grey * 0.8, grey]
+            },
+            horizon: [grey; 3],
+            sun_azimuth: rng.uniform(0.0, TAU),
+            tint: [1.0, rng.uniform(0.85, 1.0), rng.uniform(0.75, 1.0)],
+            seed: rng.next_u64(),
+        }
+    }
+
     /// Light falling on things facing world azimuth `azimuth`: brighter towards the sun.
     pub(super) fn light(&self, azimuth: f64) -> [f64; 3] {
         let k = 0.85 + 0.2 * (azimuth - self.sun_azimuth).cos();
@@ -299,7 +365,28 @@ impl Backdrop {
                 let door = height < 2.1 && (0.2..0.8).contains(&u);
                 if door { block.window } else { block.colour }
             }
+            BlockKind::Stripes { .. } | BlockKind::Checks | BlockKind::Mottled => {
+                let u = azimuth * self.distance / block.period;
+                let v = (cam_height + self.distance * elev.tan()) / block.period;
+                self.patch(block, u, v)
+            }
         }
+    }
+
+    /// A patchwork texture at surface coordinates `(u, v)` in periods.
+    fn patch(&self, block: &Block, u: f64, v: f64) -> [f64; 3] {
+        let second = match block.kind {
+            BlockKind::Stripes { vertical } => (if vertical { u } else { v }).rem_euclid(1.0) < 0.5,
+            BlockKind::Checks => (u.floor() + v.floor()).rem_euclid(2.0) < 1.0,
+            _ => {
+                return mix(
+                    block.colour,
+                    block.window,
+                    fractal_noise(u, v, self.seed ^ 5),
+                );
+            }
+        };
+        if second { block.window } else { block.colour }
     }
 
     /// A ceiling `height` metres up, lit by rows of panels, seen from a camera at about 0.7 m.
@@ -314,9 +401,22 @@ impl Backdrop {
         }
     }
 
+    /// A canopy `height` metres up, seen from a camera at about 0.7 m.
+    fn canopy_colour(&self, azimuth: f64, elev: f64, height: f64) -> [f64; 3] {
+        let dist = (height - 0.7) / elev.max(1e-3).tan();
+        let n = fractal_noise(
+            dist * azimuth.cos() / 2.0,
+            dist * azimuth.sin() / 2.0,
+            self.seed ^ 6,
+        );
+        self.zenith.map(|c| c * (0.55 + 0.6 * n))
+    }
+
     fn sky_colour(&self, azimuth: f64, elev: f64) -> [f64; 3] {
-        if let Overhead::Ceiling(height) = self.overhead {
-            return self.ceiling_colour(azimuth, elev, height);
+        match self.overhead {
+            Overhead::Ceiling(height) => return self.ceiling_colour(azimuth, elev, height),
+            Overhead::Canopy(height) => return self.canopy_colour(azimuth, elev, height),
+            Overhead::Sky => {}
         }
         let up = (elev / (0.35 * PI)).clamp(0.0, 1.0);
         let sky = mix(self.horizon, self.zenith, up.sqrt());
@@ -360,17 +460,27 @@ fn sample_skyline(rng: &mut Rng, recipe: &Recipe) -> (Vec<Block>, Vec<u16>, Vec<
                 rng.uniform(90.0, 225.0),
                 rng.uniform(85.0, 215.0),
             ],
+            BlockKind::Stripes { .. } | BlockKind::Checks | BlockKind::Mottled => {
+                random_colour(rng)
+            }
         };
-        let window = [
-            rng.uniform(30.0, 80.0),
-            rng.uniform(50.0, 100.0),
-            rng.uniform(80.0, 140.0),
-        ];
+        let patch = kind.is_patch();
+        let window = if patch {
+            random_colour(rng)
+        } else {
+            [
+                rng.uniform(30.0, 80.0),
+                rng.uniform(50.0, 100.0),
+                rng.uniform(80.0, 140.0),
+            ]
+        };
+        let period = if patch { rng.uniform(0.1, 2.5) } else { 1.0 };
         let index = blocks.len() as u16;
         blocks.push(Block {
             kind,
             colour,
             window,
+            period,
         });
         for b in bin..(bin + width).min(SKYLINE_BINS) {
             let bump = if kind == BlockKind::Trees {
@@ -398,6 +508,19 @@ fn pick_kind(recipe: &Recipe, draw: usize) -> (BlockKind, (f64, f64)) {
     }
     let &(kind, _, heights) = recipe.kinds.last().expect("every recipe names a kind");
     (kind, heights)
+}
+
+/// Any colour, each channel on its own.
+fn random_colour(rng: &mut Rng) -> [f64; 3] {
+    [
+        rng.uniform(20.0, 235.0),
+        rng.uniform(20.0, 235.0),
+        rng.uniform(20.0, 235.0),
+    ]
+}
+
+fn pick_ground(rng: &mut Rng) -> Ground {
+    [Ground::Tiles, Ground::Grass, Ground::Asphalt][rng.below(3)]
 }
 
 /// `a + (b − a) t`, per channel.
@@ -450,5 +573,29 @@ mod tests {
         let corridor = Backdrop::sample(&mut Rng::new(1), Scenery::Corridor);
         let field = Backdrop::sample(&mut Rng::new(1), Scenery::Field);
         assert!(corridor.distance < 6.0 && field.distance > 25.0);
+    }
+
+    #[test]
+    fn patchwork_rings_are_near_and_far_with_and_without_a_canopy() {
+        let rings: Vec<Backdrop> = (0..40)
+            .map(|seed| Backdrop::sample(&mut Rng::new(seed), Scenery::Patchwork))
+            .collect();
+        let near = rings.iter().filter(|b| b.distance < 6.0).count();
+        let far = rings.iter().filter(|b| b.distance > 20.0).count();
+        let canopies = rings
+            .iter()
+            .filter(|b| matches!(b.overhead, Overhead::Canopy(_)))
+            .count();
+        assert!(near >= 5 && far >= 5, "near {near}, far {far}");
+        assert!((5..=25).contains(&canopies), "{canopies} canopies");
+        // Its surfaces are of the patchwork kinds, in two colours each.
+        let b = &rings[0];
+        let patches = b
+            .blocks
+            .iter()
+            .filter(|k| k.kind.is_patch())
+            .collect::<Vec<_>>();
+        assert!(patches.len() >= 5, "{} patchwork surfaces", patches.len());
+        assert!(patches.iter().all(|k| k.colour != k.window));
     }
 }

@@ -5,8 +5,10 @@
 //! people are drawn from ([`Body`]), the lighting, the camera (height, static tilt and radial
 //! profile), the sensor (noise, vignetting, blur, motion blur, JPEG quality) and the
 //! population (density, size range, groups, standing people, re-entries, carried objects,
-//! static occluders). Families are split in two:
-//! training and test sequences use the in-style families, and `heldout` sequences use families
+//! static occluders). Families are split in three:
+//! training and test sequences use the in-style families; training sequences also use the
+//! training-only `patchwork` (random surfaces, a domain randomisation), which test sequences do
+//! not, so the test split is what it was before it existed; and `heldout` sequences use families
 //! that no training sequence uses, so that a score on them measures tracking in surroundings and
 //! bodies never seen ([`SynthSplit::Heldout`]).
 //!
@@ -33,21 +35,28 @@ pub enum Scenery {
     Corridor,
     /// A plain painted wall around a flat floor.
     Wall,
+    /// Domain randomisation: a ring at any distance from 3 to 40 m of surfaces in random
+    /// colours and textures (stripes, checks, mottling), sometimes under a textured canopy.
+    /// Training sequences only, so that no surroundings are familiar but the people.
+    Patchwork,
 }
 
 impl Scenery {
-    /// Every family, in-style ones first.
-    pub const ALL: [Self; 5] = [
+    /// Every family: in-style, held-out, then training-only.
+    pub const ALL: [Self; 6] = [
         Self::Field,
         Self::Street,
         Self::Campus,
         Self::Corridor,
         Self::Wall,
+        Self::Patchwork,
     ];
     /// The families of training and test sequences.
     pub const IN_STYLE: [Self; 3] = [Self::Field, Self::Street, Self::Campus];
     /// The families that only `heldout` sequences use.
     pub const HELD_OUT: [Self; 2] = [Self::Corridor, Self::Wall];
+    /// The families that only training sequences use, each drawn with this share of them.
+    pub const TRAIN_ONLY: [(Self, f64); 1] = [(Self::Patchwork, 0.3)];
 
     /// The name used on the command line.
     pub fn name(self) -> &'static str {
@@ -57,6 +66,7 @@ impl Scenery {
             Self::Campus => "campus",
             Self::Corridor => "corridor",
             Self::Wall => "wall",
+            Self::Patchwork => "patchwork",
         }
     }
 }
@@ -271,6 +281,7 @@ impl WorldStyle {
             StyleChoice::Classic => return Self::classic(config),
             StyleChoice::Scenery(s) => s,
             StyleChoice::Random if held_out => pick(rng, &Scenery::HELD_OUT),
+            StyleChoice::Random if split == SynthSplit::Train => pick_training(rng),
             StyleChoice::Random => pick(rng, &Scenery::IN_STYLE),
         };
         let bodies = if held_out {
@@ -292,6 +303,20 @@ impl WorldStyle {
 
 fn pick<T: Copy>(rng: &mut Rng, from: &[T]) -> T {
     from[rng.below(from.len())]
+}
+
+/// A training-only family with its share, else an in-style one. Test sequences never come
+/// here, so they stay as they were before training-only families existed.
+fn pick_training(rng: &mut Rng) -> Scenery {
+    let draw = rng.uniform(0.0, 1.0);
+    let mut upto = 0.0;
+    for (scenery, share) in Scenery::TRAIN_ONLY {
+        upto += share;
+        if draw < upto {
+            return scenery;
+        }
+    }
+    pick(rng, &Scenery::IN_STYLE)
 }
 
 /// Exposure, white balance (warm to cool) and shadows; night is dark and bluish.
@@ -377,7 +402,14 @@ mod tests {
     #[test]
     fn names_parse_and_print() {
         for s in [
-            "random", "classic", "field", "street", "campus", "corridor", "wall",
+            "random",
+            "classic",
+            "field",
+            "street",
+            "campus",
+            "corridor",
+            "wall",
+            "patchwork",
         ] {
             assert_eq!(s.parse::<StyleChoice>().unwrap().to_string(), s);
         }
@@ -393,9 +425,14 @@ mod tests {
     #[test]
     fn held_out_families_never_reach_training_sequences() {
         let config = SynthConfig::default();
+        let training_only = |s: Scenery| Scenery::TRAIN_ONLY.iter().any(|&(t, _)| t == s);
+        let mut patchwork = 0;
         for seed in 0..200 {
             let train = WorldStyle::sample(&mut Rng::new(seed), &config, SynthSplit::Train);
-            assert!(Scenery::IN_STYLE.contains(&train.scenery));
+            assert!(Scenery::IN_STYLE.contains(&train.scenery) || training_only(train.scenery));
+            patchwork += usize::from(train.scenery == Scenery::Patchwork);
+            let test = WorldStyle::sample(&mut Rng::new(seed), &config, SynthSplit::Test);
+            assert!(Scenery::IN_STYLE.contains(&test.scenery));
             assert!(
                 train
                     .people
@@ -412,6 +449,11 @@ mod tests {
                     .all(|b| Body::HELD_OUT.contains(b))
             );
         }
+        // About 30 % of 200 (binomial standard deviation 6.5).
+        assert!(
+            (40..=80).contains(&patchwork),
+            "{patchwork} patchwork sequences"
+        );
     }
 
     #[test]
