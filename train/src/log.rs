@@ -407,6 +407,8 @@ mod tests {
         for file in [
             "train.csv",
             "val.csv",
+            "ctl256/train.csv",
+            "ctl256/val.csv",
             "ft128/train.csv",
             "ft128/val.csv",
             "varied-ft32/train.csv",
