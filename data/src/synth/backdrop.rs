@@ -88,7 +88,7 @@ const STREET: Recipe = Recipe {
     ],
     width: (0.05, 0.3),
 };
-/// Heights of patchwork blocks are drawn per sequence (see [`Backdrop::patchwork`]).
+/// Random textured surfaces, 3–60° high (trees to 40°), with some buildings and trees.
 const PATCHWORK: Recipe = Recipe {
     kinds: &[
         (BlockKind::Stripes { vertical: true }, 4, (3.0, 60.0)),
