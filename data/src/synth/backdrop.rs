@@ -391,8 +391,7 @@ impl Backdrop {
 
     /// A ceiling `height` metres up, lit by rows of panels, seen from a camera at about 0.7 m.
     fn ceiling_colour(&self, azimuth: f64, elev: f64, height: f64) -> [f64; 3] {
-        let dist = (height - 0.7) / elev.max(1e-3).tan();
-        let (wx, wy) = (dist * azimuth.cos(), dist * azimuth.sin());
+        let (wx, wy) = overhead_point(azimuth, elev, height);
         let panel = (wx / 2.4).rem_euclid(1.0) < 0.3 && (wy / 1.2).rem_euclid(1.0) < 0.5;
         if panel {
             self.zenith
@@ -403,12 +402,8 @@ impl Backdrop {
 
     /// A canopy `height` metres up, seen from a camera at about 0.7 m.
     fn canopy_colour(&self, azimuth: f64, elev: f64, height: f64) -> [f64; 3] {
-        let dist = (height - 0.7) / elev.max(1e-3).tan();
-        let n = fractal_noise(
-            dist * azimuth.cos() / 2.0,
-            dist * azimuth.sin() / 2.0,
-            self.seed ^ 6,
-        );
+        let (wx, wy) = overhead_point(azimuth, elev, height);
+        let n = fractal_noise(wx / 2.0, wy / 2.0, self.seed ^ 6);
         self.zenith.map(|c| c * (0.55 + 0.6 * n))
     }
 
@@ -508,6 +503,13 @@ fn pick_kind(recipe: &Recipe, draw: usize) -> (BlockKind, (f64, f64)) {
     }
     let &(kind, _, heights) = recipe.kinds.last().expect("every recipe names a kind");
     (kind, heights)
+}
+
+/// The world point `(x, y)` of a plane `height` metres up seen at `azimuth` and `elev` from a
+/// camera at about 0.7 m.
+fn overhead_point(azimuth: f64, elev: f64, height: f64) -> (f64, f64) {
+    let dist = (height - 0.7) / elev.max(1e-3).tan();
+    (dist * azimuth.cos(), dist * azimuth.sin())
 }
 
 /// Any colour, each channel on its own.

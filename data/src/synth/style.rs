@@ -55,8 +55,8 @@ impl Scenery {
     pub const IN_STYLE: [Self; 3] = [Self::Field, Self::Street, Self::Campus];
     /// The families that only `heldout` sequences use.
     pub const HELD_OUT: [Self; 2] = [Self::Corridor, Self::Wall];
-    /// The families that only training sequences use, each drawn with this share of them.
-    pub const TRAIN_ONLY: [(Self, f64); 1] = [(Self::Patchwork, 0.3)];
+    /// The share of training sequences drawn as `patchwork`, the training-only family.
+    pub const PATCHWORK_SHARE: f64 = 0.3;
 
     /// The name used on the command line.
     pub fn name(self) -> &'static str {
@@ -305,18 +305,14 @@ fn pick<T: Copy>(rng: &mut Rng, from: &[T]) -> T {
     from[rng.below(from.len())]
 }
 
-/// A training-only family with its share, else an in-style one. Test sequences never come
-/// here, so they stay as they were before training-only families existed.
+/// `patchwork` with its share, else an in-style family. Test sequences never come here, so
+/// they stay as they were before `patchwork` existed.
 fn pick_training(rng: &mut Rng) -> Scenery {
-    let draw = rng.uniform(0.0, 1.0);
-    let mut upto = 0.0;
-    for (scenery, share) in Scenery::TRAIN_ONLY {
-        upto += share;
-        if draw < upto {
-            return scenery;
-        }
+    if rng.chance(Scenery::PATCHWORK_SHARE) {
+        Scenery::Patchwork
+    } else {
+        pick(rng, &Scenery::IN_STYLE)
     }
-    pick(rng, &Scenery::IN_STYLE)
 }
 
 /// Exposure, white balance (warm to cool) and shadows; night is dark and bluish.
@@ -425,11 +421,12 @@ mod tests {
     #[test]
     fn held_out_families_never_reach_training_sequences() {
         let config = SynthConfig::default();
-        let training_only = |s: Scenery| Scenery::TRAIN_ONLY.iter().any(|&(t, _)| t == s);
         let mut patchwork = 0;
         for seed in 0..200 {
             let train = WorldStyle::sample(&mut Rng::new(seed), &config, SynthSplit::Train);
-            assert!(Scenery::IN_STYLE.contains(&train.scenery) || training_only(train.scenery));
+            assert!(
+                Scenery::IN_STYLE.contains(&train.scenery) || train.scenery == Scenery::Patchwork
+            );
             patchwork += usize::from(train.scenery == Scenery::Patchwork);
             let test = WorldStyle::sample(&mut Rng::new(seed), &config, SynthSplit::Test);
             assert!(Scenery::IN_STYLE.contains(&test.scenery));
