@@ -111,6 +111,12 @@ struct Cli {
     /// Peak learning rate (default: the preset's; 1e-3 for small, 2e-4 for tiny and paper).
     #[arg(long)]
     lr: Option<f64>,
+    /// Weight of the focal class term of the loss, against L1 5 and GIoU 2 (default 1, as the
+    /// reference code; Deformable DETR uses 2). From scratch, 2 brought the first validation
+    /// with HOTA > 0 600–1000 steps earlier, one run against three (docs/results.md, "Class
+    /// weight 2 from scratch, not adopted").
+    #[arg(long, value_name = "W", conflicts_with = "resume", value_parser = positive_weight)]
+    class_weight: Option<f64>,
     /// Frames per training clip (default: the preset's; 2 for small and tiny, 3 for paper).
     #[arg(long)]
     clip_len: Option<usize>,
@@ -313,15 +319,23 @@ fn run(cli: Cli) -> Result<()> {
 
 /// A wall-clock budget: a finite number of minutes above 0 (NaN would never stop the run).
 fn positive_minutes(text: &str) -> Result<f64, String> {
-    let minutes: f64 = text
+    positive(text, "a number of minutes")
+}
+
+/// A loss weight: finite and above 0 (0 would drop the term, NaN poison every step).
+fn positive_weight(text: &str) -> Result<f64, String> {
+    positive(text, "a loss weight")
+}
+
+/// `text` as a finite number above 0; `what` names it in the error.
+fn positive(text: &str, what: &str) -> Result<f64, String> {
+    let value: f64 = text
         .parse()
-        .map_err(|_| format!("`{text}` is not a number of minutes"))?;
-    if minutes.is_finite() && minutes > 0.0 {
-        Ok(minutes)
+        .map_err(|_| format!("`{text}` is not {what}"))?;
+    if value.is_finite() && value > 0.0 {
+        Ok(value)
     } else {
-        Err(format!(
-            "the budget must be a positive number of minutes, got `{text}`"
-        ))
+        Err(format!("expected {what} above 0, got `{text}`"))
     }
 }
 
@@ -347,6 +361,9 @@ fn config_from(cli: &Cli) -> Result<TrainConfig> {
     };
     if let Some(lr) = cli.lr {
         c.schedule.base_lr = lr;
+    }
+    if let Some(w) = cli.class_weight {
+        c.criterion.loss.class_weight = w;
     }
     if let Some(n) = cli.clip_len {
         c.clip_len = n;

@@ -1,4 +1,5 @@
-//! The `train` flags of the paper's ablations, input size and backbone weights on bad input:
+//! The `train` flags of the paper's ablations, input size, loss weight and backbone weights on
+//! bad input:
 //! one clear line, and no run folder left behind; a resumed run refuses a flag that would change
 //! its network, naming it. And the `paper` network trains a few steps at a small input size.
 
@@ -82,6 +83,25 @@ fn a_zero_accumulation_or_devices_that_do_not_exist_are_refused() {
     // The CPU backend: one device, one training thread per core.
     refused(&["--devices", "0,1"], &["the CPU backend has one device"]);
     refused(&["--devices", "100000"], &["--devices 100000", "CPU core"]);
+}
+
+#[test]
+fn a_class_weight_is_saved_with_the_run_and_one_not_above_zero_is_refused() {
+    for bad in ["0", "-1", "nan", "two"] {
+        let flag = format!("--class-weight={bad}");
+        refused(&[&flag], &["--class-weight", &format!("`{bad}`")]);
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let output = train(&run, "1", &["--class-weight", "2"]);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let state = std::fs::read_to_string(run.join("checkpoint/state.json")).unwrap();
+    let state: serde_json::Value = serde_json::from_str(&state).unwrap();
+    assert_eq!(state["config"]["criterion"]["loss"]["class_weight"], 2.0);
 }
 
 #[test]
