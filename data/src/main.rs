@@ -109,6 +109,10 @@ struct SynthArgs {
     /// or classic (the generator's first, fixed world, as earlier releases drew it).
     #[arg(long, default_value = "random")]
     style: StyleChoice,
+    /// Under `--split train --style random`: the share of sequences drawn as the classic world
+    /// instead (0 to 1).
+    #[arg(long, value_name = "SHARE", default_value_t = SynthConfig::default().classic_share)]
+    classic_share: f64,
     /// Mean number of people in view at once.
     #[arg(long, default_value_t = SynthConfig::default().crowd)]
     crowd: f64,
@@ -262,6 +266,7 @@ fn synth(args: &SynthArgs) -> Result<()> {
         crowd: args.crowd,
         motion_scale: args.motion,
         style: args.style,
+        classic_share: args.classic_share,
         ..SynthConfig::default()
     };
     config

@@ -45,6 +45,7 @@ fn seconds_per_step(preset: Preset, devices: usize, steps: u64, dir: &Path) -> R
         seed: omnitrack_data::synth::DEFAULT_SEED,
         heldout: 0,
         style: StyleChoice::Classic,
+        classic_share: 0.0,
     });
     let list = DeviceSpec::Count(devices)
         .devices::<B>(GPU_BACKEND)

@@ -63,6 +63,10 @@ pub struct SyntheticData {
     /// World family (runs saved before families existed trained on the classic world).
     #[serde(default = "classic_world")]
     pub style: StyleChoice,
+    /// Under `random`, the share of training sequences drawn as the classic world (runs saved
+    /// before it existed had none).
+    #[serde(default)]
+    pub classic_share: f64,
 }
 
 fn classic_world() -> StyleChoice {
@@ -221,6 +225,7 @@ impl TrainConfig {
                 seed: omnitrack_data::synth::DEFAULT_SEED,
                 heldout: 2,
                 style: StyleChoice::Random,
+                classic_share: 0.0,
             }),
             workers: 2,
             bn_calibration_frames: default_calibration_frames(),

@@ -9,7 +9,7 @@ use omnitrack_data::dataset::split::{
 };
 use omnitrack_data::dataset::{Format, ReadOptions, Warnings};
 use omnitrack_data::sequence::Sequence;
-use omnitrack_data::synth::{StyleChoice, SynthConfig, SynthSequence, SynthSplit};
+use omnitrack_data::synth::{SynthConfig, SynthSequence, SynthSplit};
 
 use crate::config::{DataSource, SyntheticData};
 use crate::{Result, TrainError};
@@ -118,7 +118,7 @@ impl RunData {
         let name = shortest.name.clone();
         let root = match source {
             DataSource::Synthetic(synth) => {
-                let config = synth_config(synth.frames, synth.style);
+                let config = synth_config(synth);
                 // Training sequence i is sequence i of the training split.
                 let s =
                     SynthSequence::for_split(&config, synth.seed, SynthSplit::Train, index as u32)?;
@@ -197,10 +197,11 @@ impl fmt::Display for SplitSize {
     }
 }
 
-fn synth_config(frames: usize, style: StyleChoice) -> SynthConfig {
+fn synth_config(synth: &SyntheticData) -> SynthConfig {
     SynthConfig {
-        frames,
-        style,
+        frames: synth.frames,
+        style: synth.style,
+        classic_share: synth.classic_share,
         ..SynthConfig::default()
     }
 }
@@ -244,12 +245,11 @@ fn synthetic(synth: &SyntheticData, run_dir: &Path, options: &ReadOptions) -> Re
     let SyntheticData {
         train,
         val,
-        frames,
         seed,
         heldout,
-        style,
+        ..
     } = *synth;
-    let config = synth_config(frames, style);
+    let config = synth_config(synth);
     let train_seqs = (0..train)
         .map(|i| {
             Ok(SynthSequence::for_split(&config, seed, SynthSplit::Train, i)?.into_sequence()?)
@@ -353,6 +353,7 @@ fn read(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use omnitrack_data::synth::StyleChoice;
 
     /// Two synthetic training-split sequences of 4 frames under `root`; returns their names.
     fn two_sequences(root: &Path) -> Vec<String> {
@@ -448,6 +449,7 @@ mod tests {
             seed: 7,
             heldout: 1,
             style: StyleChoice::Random,
+            classic_share: 0.0,
         };
         let source = DataSource::Synthetic(synth);
         let data = RunData::prepare(&source, false, true, dir.path()).unwrap();

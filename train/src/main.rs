@@ -61,6 +61,12 @@ struct Cli {
     /// corridor, wall, patchwork) or classic.
     #[arg(long, default_value = "random")]
     style: StyleChoice,
+    /// Synthetic data under `--style random`: the share of training sequences drawn as the
+    /// classic world instead (0 to 1, default 0), so that a fine-tune on the varied worlds keeps
+    /// seeing the classic one. Validation sequences continue the training split and draw it too.
+    #[arg(long, value_name = "SHARE", default_value_t = 0.0, value_parser = share,
+        conflicts_with = "resume")]
+    classic_share: f64,
     /// Do not score a training sequence at every validation. By default its HOTA is printed
     /// and logged (`train_HOTA` in val.csv) beside validation's, so memorising shows.
     #[arg(long)]
@@ -327,6 +333,14 @@ fn positive_weight(text: &str) -> Result<f64, String> {
     positive(text, "a loss weight")
 }
 
+/// A share of sequences: a number from 0 to 1.
+fn share(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(v) if (0.0..=1.0).contains(&v) => Ok(v),
+        _ => Err(format!("expected a share from 0 to 1, got `{text}`")),
+    }
+}
+
 /// `text` as a finite number above 0; `what` names it in the error.
 fn positive(text: &str, what: &str) -> Result<f64, String> {
     let value: f64 = text
@@ -350,6 +364,9 @@ fn config_from(cli: &Cli) -> Result<TrainConfig> {
             format: cli.format.clone(),
             val: cli.val.clone(),
         },
+        None if cli.classic_share > 0.0 && cli.style != StyleChoice::Random => {
+            bail!("--classic-share needs --style random, whose families it replaces in part")
+        }
         None => DataSource::Synthetic(SyntheticData {
             train: cli.train_sequences,
             val: cli.val_sequences,
@@ -357,6 +374,7 @@ fn config_from(cli: &Cli) -> Result<TrainConfig> {
             seed: omnitrack_data::synth::DEFAULT_SEED,
             heldout: cli.heldout_sequences,
             style: cli.style,
+            classic_share: cli.classic_share,
         }),
     };
     if let Some(lr) = cli.lr {

@@ -86,14 +86,22 @@ fn a_zero_accumulation_or_devices_that_do_not_exist_are_refused() {
 }
 
 #[test]
-fn a_class_weight_is_saved_with_the_run_and_one_not_above_zero_is_refused() {
+fn a_class_weight_and_a_classic_share_are_saved_with_the_run_and_bad_values_are_refused() {
     for bad in ["0", "-1", "nan", "two"] {
         let flag = format!("--class-weight={bad}");
         refused(&[&flag], &["--class-weight", &format!("`{bad}`")]);
     }
+    for bad in ["-0.1", "1.5", "nan", "half"] {
+        let flag = format!("--classic-share={bad}");
+        refused(&[&flag], &["--classic-share", &format!("`{bad}`")]);
+    }
+    refused(
+        &["--style", "wall", "--classic-share", "0.2"],
+        &["--classic-share", "--style random"],
+    );
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("run");
-    let output = train(&run, "1", &["--class-weight", "2"]);
+    let output = train(&run, "1", &["--class-weight", "2", "--classic-share", "1"]);
     assert!(
         output.status.success(),
         "{}",
@@ -102,6 +110,7 @@ fn a_class_weight_is_saved_with_the_run_and_one_not_above_zero_is_refused() {
     let state = std::fs::read_to_string(run.join("checkpoint/state.json")).unwrap();
     let state: serde_json::Value = serde_json::from_str(&state).unwrap();
     assert_eq!(state["config"]["criterion"]["loss"]["class_weight"], 2.0);
+    assert_eq!(state["config"]["data"]["Synthetic"]["classic_share"], 1.0);
 }
 
 #[test]

@@ -34,6 +34,9 @@ pub struct SynthConfig {
     pub motion_scale: f64,
     /// The world family of each sequence (random per sequence by default).
     pub style: StyleChoice,
+    /// Under `random`, the share of training sequences drawn as the classic world (0 by
+    /// default), so that a fine-tune on the varied worlds keeps seeing the classic one.
+    pub classic_share: f64,
 }
 
 impl Default for SynthConfig {
@@ -49,6 +52,7 @@ impl Default for SynthConfig {
             camera_height: 0.7,
             motion_scale: 1.0,
             style: StyleChoice::Random,
+            classic_share: 0.0,
         }
     }
 }
@@ -63,6 +67,7 @@ impl SynthConfig {
             self.max_distance,
             self.camera_height,
             self.motion_scale,
+            self.classic_share,
         ];
         if finite.iter().any(|v| !v.is_finite()) {
             return Err("every knob must be a finite number".into());
@@ -100,6 +105,14 @@ impl SynthConfig {
             (
                 self.motion_scale >= 0.0 && self.motion_scale <= 5.0,
                 "motion scale must be in 0..=5",
+            ),
+            (
+                (0.0..=1.0).contains(&self.classic_share),
+                "classic share must be in 0..=1",
+            ),
+            (
+                self.classic_share == 0.0 || self.style == StyleChoice::Random,
+                "a classic share needs style random",
             ),
         ];
         checks

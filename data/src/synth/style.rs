@@ -276,6 +276,9 @@ impl WorldStyle {
     /// Draws the world of one sequence of `split` under `config` (its `style` decides whether
     /// and how the families are drawn).
     pub(crate) fn sample(rng: &mut Rng, config: &SynthConfig, split: SynthSplit) -> Self {
+        if draws_classic(rng, config, split) {
+            return Self::classic(config);
+        }
         let held_out = split == SynthSplit::Heldout;
         let scenery = match config.style {
             StyleChoice::Classic => return Self::classic(config),
@@ -303,6 +306,13 @@ impl WorldStyle {
 
 fn pick<T: Copy>(rng: &mut Rng, from: &[T]) -> T {
     from[rng.below(from.len())]
+}
+
+/// Whether a training sequence under `random` is the classic world, by `classic_share`. The
+/// draw is skipped at share 0 so that the other sequences stay as they were without it.
+fn draws_classic(rng: &mut Rng, config: &SynthConfig, split: SynthSplit) -> bool {
+    let random_training = config.style == StyleChoice::Random && split == SynthSplit::Train;
+    random_training && config.classic_share > 0.0 && rng.chance(config.classic_share)
 }
 
 /// `patchwork` with its share, else an in-style family. Test sequences never come here, so
@@ -451,6 +461,36 @@ mod tests {
             (40..=80).contains(&patchwork),
             "{patchwork} patchwork sequences"
         );
+    }
+
+    #[test]
+    fn a_classic_share_draws_classic_training_sequences_only() {
+        let shared = SynthConfig {
+            classic_share: 0.25,
+            ..SynthConfig::default()
+        };
+        let none = SynthConfig::default();
+        let mut classic = 0;
+        for seed in 0..200 {
+            let train = WorldStyle::sample(&mut Rng::new(seed), &shared, SynthSplit::Train);
+            classic += usize::from(train.classic);
+            for split in [SynthSplit::Test, SynthSplit::Heldout] {
+                let a = WorldStyle::sample(&mut Rng::new(seed), &shared, split);
+                assert_eq!(a, WorldStyle::sample(&mut Rng::new(seed), &none, split));
+            }
+        }
+        // About 25 % of 200 (binomial standard deviation 6.1).
+        assert!((30..=70).contains(&classic), "{classic} classic sequences");
+        let bad = SynthConfig {
+            classic_share: 1.5,
+            ..SynthConfig::default()
+        };
+        assert!(bad.validate().unwrap_err().contains("classic share"));
+        let fixed = SynthConfig {
+            style: StyleChoice::Scenery(Scenery::Wall),
+            ..shared
+        };
+        assert!(fixed.validate().unwrap_err().contains("style random"));
     }
 
     #[test]

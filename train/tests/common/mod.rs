@@ -80,6 +80,7 @@ pub fn tiny_config(steps: u64) -> TrainConfig {
         seed: omnitrack_data::synth::DEFAULT_SEED,
         heldout: 0,
         style: StyleChoice::Classic,
+        classic_share: 0.0,
     });
     c.workers = 1;
     c
