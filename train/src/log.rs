@@ -407,6 +407,8 @@ mod tests {
         for file in [
             "train.csv",
             "val.csv",
+            "patchwork/train.csv",
+            "patchwork/val.csv",
             "patchwork-75/train.csv",
             "patchwork-75/val.csv",
             "ctl256/train.csv",
