@@ -411,6 +411,8 @@ mod tests {
             "patchwork/val.csv",
             "patchwork-75/train.csv",
             "patchwork-75/val.csv",
+            "classic-more/train.csv",
+            "classic-more/val.csv",
             "ctl256/train.csv",
             "ctl256/val.csv",
             "ft128/train.csv",
