@@ -40,7 +40,8 @@ pub enum TrackState {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LifecycleConfig {
-    /// Consecutive observations that confirm a tentative tracklet (ByteTrack: 2).
+    /// Consecutive observations, the birth's included, that confirm a tentative tracklet
+    /// (ByteTrack: 2); 1 confirms every tracklet at birth.
     pub confirm_hits: u32,
     /// Frames a lost tracklet waits for re-entry before it is removed (ByteTrack: 30).
     pub max_lost_frames: u32,
@@ -94,7 +95,8 @@ pub struct Tracklet {
 }
 
 impl Tracklet {
-    /// A new tracklet from `output` in frame `frame`; `confirmed` skips the tentative state.
+    /// A new tracklet from `output` in frame `frame`; `confirmed` (or `confirm_hits` 1) skips
+    /// the tentative state.
     pub(crate) fn birth(
         id: u64,
         output: &Detection,
@@ -111,7 +113,7 @@ impl Tracklet {
         });
         Self {
             id,
-            state: if confirmed {
+            state: if confirmed || life.confirm_hits <= 1 {
                 TrackState::Tracked
             } else {
                 TrackState::Tentative
@@ -294,6 +296,25 @@ mod tests {
         let mut u = born(false, &life);
         u.miss(&life);
         assert_eq!(u.state(), TrackState::Removed);
+    }
+
+    #[test]
+    fn one_confirming_hit_is_the_birth_itself() {
+        let once = LifecycleConfig {
+            confirm_hits: 1,
+            ..LifecycleConfig::default()
+        };
+        assert_eq!(born(false, &once).state(), TrackState::Tracked);
+        let three = LifecycleConfig {
+            confirm_hits: 3,
+            ..LifecycleConfig::default()
+        };
+        let k = KalmanConfig::default();
+        let mut t = born(false, &three);
+        t.observe(&out(11.0, 0.9), 1, W, &k, &three);
+        assert_eq!(t.state(), TrackState::Tentative);
+        t.observe(&out(12.0, 0.9), 2, W, &k, &three);
+        assert_eq!(t.state(), TrackState::Tracked);
     }
 
     #[test]
