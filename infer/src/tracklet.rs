@@ -60,6 +60,11 @@ impl Default for LifecycleConfig {
 }
 
 impl LifecycleConfig {
+    /// Whether `hits` consecutive observations (the birth's included) confirm a tracklet.
+    fn confirms(&self, hits: u32) -> bool {
+        hits >= self.confirm_hits
+    }
+
     /// Checks that a tracklet can be confirmed and keeps at least one observation.
     pub fn validate(&self) -> Result<()> {
         check_at_least_one("lifecycle.confirm_hits", self.confirm_hits as usize)?;
@@ -113,7 +118,7 @@ impl Tracklet {
         });
         Self {
             id,
-            state: if confirmed || life.confirm_hits <= 1 {
+            state: if confirmed || life.confirms(1) {
                 TrackState::Tracked
             } else {
                 TrackState::Tentative
@@ -148,7 +153,7 @@ impl Tracklet {
         self.frames_lost = 0;
         self.observed = true;
         self.state = match self.state {
-            TrackState::Tentative if self.hits < life.confirm_hits => TrackState::Tentative,
+            TrackState::Tentative if !life.confirms(self.hits) => TrackState::Tentative,
             _ => TrackState::Tracked,
         };
         if self.history.len() == life.history_len {
