@@ -63,7 +63,9 @@ pub struct Cli {
     /// Tracklet Management thresholds as JSON (`ManagerConfig`: `e2e`, `tbd`, `ensemble`,
     /// `controller`, `lifecycle`, `kalman`, `duplicate_iou`, ...). Fields left out keep their
     /// defaults, e.g. `{"tbd": {"new_track_thresh": 0.8}}`; every value is named (an array is
-    /// refused). Default: the built-in thresholds.
+    /// refused). Default: the checkpoint's own `tracker-<mode>.json` when it has one (the
+    /// shipped network has `tracker-e2e.json`, tuned for it), else the built-in thresholds;
+    /// `{}` gives the built-in ones.
     #[arg(long, value_name = "FILE")]
     pub tracker_config: Option<PathBuf>,
 

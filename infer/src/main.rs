@@ -16,7 +16,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use omnitrack_data::dataset::{self, Format, ReadOptions};
 use omnitrack_data::sequence::Sequence;
 use omnitrack_data::synth::{self, SynthConfig, SynthSequence, SynthSplit};
-use omnitrack_infer::run_dir::{self, RUNS_DIR};
+use omnitrack_infer::run_dir::{self, RUNS_DIR, ResolvedCheckpoint};
 use omnitrack_infer::{
     Branch, FrameModel, InferError, ManagerConfig, Mode, network, track_dataset, visualize, writer,
 };
@@ -26,6 +26,8 @@ use crate::cli::Cli;
 
 /// Sub-folder of the output folder that receives the generated synthetic test split.
 const SYNTH_DIR: &str = "synth-test";
+/// The thresholds a run used, in the output folder.
+const TRACKER_FILE: &str = "tracker.json";
 
 fn main() -> ExitCode {
     match run(&Cli::parse()) {
@@ -46,10 +48,11 @@ struct Input {
 }
 
 fn run(cli: &Cli) -> Result<()> {
-    let config = match &cli.tracker_config {
-        Some(path) => ManagerConfig::from_json_file(path)?,
-        None => ManagerConfig::default(),
-    };
+    let given_config = cli
+        .tracker_config
+        .as_deref()
+        .map(ManagerConfig::from_json_file)
+        .transpose()?;
     let given = cli
         .input
         .as_deref()
@@ -62,6 +65,10 @@ fn run(cli: &Cli) -> Result<()> {
     }
     let runs = Path::new(RUNS_DIR);
     let checkpoint = run_dir::resolve_checkpoint(cli.checkpoint.as_deref(), runs)?;
+    let config = match given_config {
+        Some(config) => config,
+        None => shipped_or_default(&checkpoint, cli.mode)?,
+    };
     let mut model = network::load(&checkpoint, cli.norm)?;
     let out = cli
         .out
@@ -72,6 +79,7 @@ fn run(cli: &Cli) -> Result<()> {
         Some(input) => input,
         None => synthetic_input(&out.join(SYNTH_DIR), &cli.seqs)?,
     };
+    write_tracker_config(&out, &config, model.as_ref())?;
     eprintln!(
         "checkpoint {checkpoint}, mode {}, {} sequence(s) from {}",
         cli.mode,
@@ -84,6 +92,33 @@ fn run(cli: &Cli) -> Result<()> {
         skip_bad_frames: cli.skip_bad_frames,
     };
     track_and_report(&input, model.as_mut(), &options, cli.visualize, &out)
+}
+
+/// The thresholds `checkpoint` ships for `mode`, saying so, else the built-in ones.
+fn shipped_or_default(checkpoint: &ResolvedCheckpoint, mode: Mode) -> Result<ManagerConfig> {
+    Ok(match checkpoint.tracker_config(mode)? {
+        Some((path, config)) => {
+            eprintln!(
+                "tracker thresholds from {} (tuned for this network; --tracker-config replaces them)",
+                path.display()
+            );
+            config
+        }
+        None => ManagerConfig::default(),
+    })
+}
+
+/// Writes the thresholds of this run to `<out>/tracker.json`, a `--tracker-config` file that
+/// reproduces it (with the embedding length the network gives, which tracking uses).
+fn write_tracker_config(out: &Path, config: &ManagerConfig, model: &dyn FrameModel) -> Result<()> {
+    let used = ManagerConfig {
+        embedding_dim: model.embedding_dim(),
+        ..*config
+    };
+    let path = out.join(TRACKER_FILE);
+    let json = serde_json::to_string_pretty(&used)?;
+    omnitrack_data::durable::write_atomic(&path, format!("{json}\n").as_bytes())
+        .with_context(|| format!("cannot write {}", path.display()))
 }
 
 /// Tracks `input` with `model`, writes the result files (and, with `visualize`, the drawn

@@ -6,11 +6,17 @@
 //! `checkpoint/`. Without `--checkpoint` the newest run under `runs/` with a checkpoint is used,
 //! else the checkpoint shipped with the repository, whose files are built into the binaries
 //! so that it is found from any working folder (and after `cargo install`).
+//!
+//! A checkpoint folder may also hold `tracker-<mode>.json`: Tracklet Management thresholds tuned
+//! for that network in that mode, used when the user gives none (the shipped checkpoint has
+//! `tracker-e2e.json`, docs/tracker.md "Thresholds shipped with a checkpoint").
 
 use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
 
+use crate::branch_controller::Mode;
 use crate::error::{InferError, Result};
+use crate::tracklet_manager::ManagerConfig;
 
 /// Where training runs are written, relative to the working folder.
 pub const RUNS_DIR: &str = "runs";
@@ -20,6 +26,8 @@ pub(crate) const SHIPPED_CHECKPOINT: &str = "checkpoints/small-synth";
 pub(crate) const SHIPPED_STATE: &str = include_str!("../../checkpoints/small-synth/state.json");
 /// The shipped checkpoint's `model.mpk`, built in (about 5 MB).
 pub(crate) static SHIPPED_MODEL: &[u8] = include_bytes!("../../checkpoints/small-synth/model.mpk");
+/// The shipped checkpoint's thresholds for `--mode e2e`, built in.
+const SHIPPED_TRACKER_E2E: &str = include_str!("../../checkpoints/small-synth/tracker-e2e.json");
 /// The file that marks a checkpoint folder.
 pub const STATE_FILE: &str = "state.json";
 /// The latest checkpoint folder inside a run folder.
@@ -67,6 +75,29 @@ impl ResolvedCheckpoint {
             Self::Given(path) | Self::LatestRun(path) => Some(path),
             Self::Shipped => None,
         }
+    }
+
+    /// The thresholds this checkpoint ships for `mode` (`tracker-<mode>.json` in its folder)
+    /// and the file they came from; `None` when it ships none. A file that is there but
+    /// unreadable or invalid is an error naming it.
+    pub fn tracker_config(&self, mode: Mode) -> Result<Option<(PathBuf, ManagerConfig)>> {
+        let name = format!("tracker-{mode}.json");
+        let Some(folder) = self.folder() else {
+            let path = Path::new(SHIPPED_CHECKPOINT).join(&name);
+            return match mode {
+                Mode::E2e => Ok(Some((
+                    path.clone(),
+                    ManagerConfig::from_json(SHIPPED_TRACKER_E2E, &path)?,
+                ))),
+                _ => Ok(None),
+            };
+        };
+        let path = folder.join(name);
+        if !path.exists() {
+            return Ok(None);
+        }
+        let config = ManagerConfig::from_json_file(&path)?;
+        Ok(Some((path, config)))
     }
 
     /// How it was found.
@@ -246,6 +277,41 @@ mod tests {
         make_checkpoint(&runs.join("a").join(BEST_DIR));
         let r = resolve_checkpoint(None, &runs).unwrap();
         assert_eq!(r.folder(), Some(runs.join("a").join(BEST_DIR).as_path()));
+    }
+
+    #[test]
+    fn a_checkpoint_ships_thresholds_per_mode() {
+        let root = tempfile::tempdir().unwrap();
+        let dir = root.path().join("ck");
+        make_checkpoint(&dir);
+        let given = ResolvedCheckpoint::Given(dir.clone());
+        assert!(given.tracker_config(Mode::E2e).unwrap().is_none());
+        let file = dir.join("tracker-e2e.json");
+        std::fs::write(&file, r#"{"e2e": {"init_thresh": 0.6}}"#).unwrap();
+        let (path, config) = given.tracker_config(Mode::E2e).unwrap().unwrap();
+        assert_eq!((path, config.e2e.init_thresh), (file.clone(), 0.6));
+        assert!(given.tracker_config(Mode::Auto).unwrap().is_none());
+        std::fs::write(&file, r#"{"e2e": {"init": 0.6}}"#).unwrap();
+        let err = given.tracker_config(Mode::E2e).unwrap_err().to_string();
+        assert!(
+            err.contains("tracker-e2e.json") && err.contains("init"),
+            "{err}"
+        );
+        // The built-in copy of the shipped checkpoint carries its E2E thresholds only.
+        let shipped = ResolvedCheckpoint::Shipped;
+        let (path, config) = shipped.tracker_config(Mode::E2e).unwrap().unwrap();
+        assert_eq!(path, Path::new(SHIPPED_CHECKPOINT).join("tracker-e2e.json"));
+        assert_eq!(
+            (config.e2e.init_thresh, config.e2e.update_thresh),
+            (0.7, 0.7)
+        );
+        assert_eq!(
+            (config.lifecycle.confirm_hits, config.duplicate_iou),
+            (1, 0.5)
+        );
+        for mode in [Mode::Tbd, Mode::Ensemble, Mode::Auto] {
+            assert!(shipped.tracker_config(mode).unwrap().is_none());
+        }
     }
 
     #[test]

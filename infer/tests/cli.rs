@@ -4,6 +4,7 @@ use std::path::Path;
 use std::process::{Command, Output};
 
 use omnitrack_data::synth::{self, SynthConfig, SynthSequence, SynthSplit};
+use omnitrack_infer::ManagerConfig;
 
 fn infer(cwd: &Path, args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_infer"))
@@ -109,6 +110,8 @@ fn the_shipped_network_is_found_from_any_working_folder() {
         stderr.contains("checkpoints/small-synth (shipped, built in)"),
         "{stderr}"
     );
+    // `auto` keeps the built-in thresholds: the shipped ones are for `--mode e2e`.
+    assert!(!stderr.contains("tracker thresholds from"), "{stderr}");
     assert!(results.join(format!("{name}.txt")).is_file());
     // The last line names where the drawn frames are.
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -207,4 +210,50 @@ fn a_bad_tracker_config_is_named_before_any_work() {
     std::fs::write(&config, "{\"tbd\": {\"high\": 0.5}}").unwrap();
     let out = infer(dir.path(), &["--tracker-config", s(&config)]);
     assert_fails_naming(&out, &[s(&config), "unknown field `high`", "line 1"]);
+}
+
+#[test]
+fn the_thresholds_a_checkpoint_ships_apply_to_their_mode_unless_replaced() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    dataset(&data);
+    let results = dir.path().join("results");
+    let args = ["--input", s(&data), "--out", s(&results), "--mode", "e2e"];
+    let out = infer(dir.path(), &args);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let shipped = "tracker thresholds from checkpoints/small-synth/tracker-e2e.json";
+    assert!(stderr.contains(shipped), "{stderr}");
+    // The output folder records the thresholds used, as a file `--tracker-config` reads back.
+    let used = ManagerConfig::from_json_file(&results.join("tracker.json")).unwrap();
+    assert_eq!(
+        (used.e2e.init_thresh, used.lifecycle.confirm_hits),
+        (0.7, 1)
+    );
+    let config = dir.path().join("empty.json");
+    std::fs::write(&config, "{}").unwrap();
+    let out = infer(
+        dir.path(),
+        &[&args[..], &["--tracker-config", s(&config)]].concat(),
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(!stderr.contains("tracker thresholds from"), "{stderr}");
+    let used = ManagerConfig::from_json_file(&results.join("tracker.json")).unwrap();
+    let built_in = ManagerConfig::default();
+    assert_eq!(
+        (used.e2e, used.lifecycle),
+        (built_in.e2e, built_in.lifecycle)
+    );
+    // A checkpoint's own file is checked before the network loads.
+    let checkpoint = dir.path().join("ck");
+    std::fs::create_dir(&checkpoint).unwrap();
+    std::fs::write(checkpoint.join("state.json"), "{}").unwrap();
+    let bad = checkpoint.join("tracker-e2e.json");
+    std::fs::write(&bad, r#"{"e2e": {"init_thresh": 1.5}}"#).unwrap();
+    let out = infer(
+        dir.path(),
+        &["--checkpoint", s(&checkpoint), "--mode", "e2e"],
+    );
+    assert_fails_naming(&out, &[s(&bad), "init_thresh"]);
 }

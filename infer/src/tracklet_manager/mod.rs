@@ -73,15 +73,20 @@ impl ManagerConfig {
     /// fields are an error (a misspelt threshold would otherwise be ignored), and the result
     /// is validated.
     pub fn from_json_file(path: &Path) -> Result<Self> {
+        Self::from_json(&omnitrack_data::read_text(path)?, path)
+    }
+
+    /// Parses the JSON `text` of the file `path` (named in errors) as
+    /// [`from_json_file`](Self::from_json_file) does.
+    pub fn from_json(text: &str, path: &Path) -> Result<Self> {
         let fail = |message: String| InferError::ConfigFile {
             path: path.to_path_buf(),
             message,
         };
-        let text = omnitrack_data::read_text(path)?;
         let tree: serde_json::Value =
-            serde_json::from_str(&text).map_err(|e| fail(e.to_string()))?;
+            serde_json::from_str(text).map_err(|e| fail(e.to_string()))?;
         refuse_arrays(&tree, "").map_err(fail)?;
-        let config: Self = serde_json::from_str(&text).map_err(|e| fail(e.to_string()))?;
+        let config: Self = serde_json::from_str(text).map_err(|e| fail(e.to_string()))?;
         config.validate().map_err(|e| fail(e.to_string()))?;
         Ok(config)
     }
