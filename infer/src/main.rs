@@ -51,7 +51,7 @@ fn run(cli: &Cli) -> Result<()> {
     let given_config = cli
         .tracker_config
         .as_deref()
-        .map(ManagerConfig::from_json_file)
+        .map(|path| Ok::<_, InferError>((path, ManagerConfig::from_json_file(path)?)))
         .transpose()?;
     let given = cli
         .input
@@ -65,10 +65,7 @@ fn run(cli: &Cli) -> Result<()> {
     }
     let runs = Path::new(RUNS_DIR);
     let checkpoint = run_dir::resolve_checkpoint(cli.checkpoint.as_deref(), runs)?;
-    let config = match given_config {
-        Some(config) => config,
-        None => shipped_or_default(&checkpoint, cli.mode)?,
-    };
+    let (config, thresholds) = thresholds(given_config, &checkpoint, cli.mode)?;
     let mut model = network::load(&checkpoint, cli.norm)?;
     let out = cli
         .out
@@ -81,7 +78,7 @@ fn run(cli: &Cli) -> Result<()> {
     };
     write_tracker_config(&out, &config, model.as_ref())?;
     eprintln!(
-        "checkpoint {checkpoint}, mode {}, {} sequence(s) from {}",
+        "checkpoint {checkpoint}, mode {}, thresholds {thresholds}, {} sequence(s) from {}",
         cli.mode,
         input.sequences.len(),
         input.root.display()
@@ -94,17 +91,22 @@ fn run(cli: &Cli) -> Result<()> {
     track_and_report(&input, model.as_mut(), &options, cli.visualize, &out)
 }
 
-/// The thresholds `checkpoint` ships for `mode`, saying so, else the built-in ones.
-fn shipped_or_default(checkpoint: &ResolvedCheckpoint, mode: Mode) -> Result<ManagerConfig> {
+/// The thresholds to track with and where they come from: `given` (`--tracker-config`), else
+/// the file `checkpoint` ships for `mode`, else the built-in ones.
+fn thresholds(
+    given: Option<(&Path, ManagerConfig)>,
+    checkpoint: &ResolvedCheckpoint,
+    mode: Mode,
+) -> Result<(ManagerConfig, String)> {
+    if let Some((path, config)) = given {
+        return Ok((config, path.display().to_string()));
+    }
     Ok(match checkpoint.tracker_config(mode)? {
         Some((path, config)) => {
-            eprintln!(
-                "tracker thresholds from {} (tuned for this network; --tracker-config replaces them)",
-                path.display()
-            );
-            config
+            let source = format!("{} (tuned for this network)", path.display());
+            (config, source)
         }
-        None => ManagerConfig::default(),
+        None => (ManagerConfig::default(), "built in".to_string()),
     })
 }
 

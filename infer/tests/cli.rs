@@ -111,7 +111,10 @@ fn the_shipped_network_is_found_from_any_working_folder() {
         "{stderr}"
     );
     // `auto` keeps the built-in thresholds: the shipped ones are for `--mode e2e`.
-    assert!(!stderr.contains("tracker thresholds from"), "{stderr}");
+    assert!(
+        stderr.contains("mode auto, thresholds built in, "),
+        "{stderr}"
+    );
     assert!(results.join(format!("{name}.txt")).is_file());
     // The last line names where the drawn frames are.
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -222,7 +225,7 @@ fn the_thresholds_a_checkpoint_ships_apply_to_their_mode_unless_replaced() {
     let out = infer(dir.path(), &args);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
-    let shipped = "tracker thresholds from checkpoints/small-synth/tracker-e2e.json";
+    let shipped = "thresholds checkpoints/small-synth/tracker-e2e.json (tuned for this network)";
     assert!(stderr.contains(shipped), "{stderr}");
     // The output folder records the thresholds used, as a file `--tracker-config` reads back.
     let used = ManagerConfig::from_json_file(&results.join("tracker.json")).unwrap();
@@ -238,7 +241,10 @@ fn the_thresholds_a_checkpoint_ships_apply_to_their_mode_unless_replaced() {
     );
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
-    assert!(!stderr.contains("tracker thresholds from"), "{stderr}");
+    assert!(
+        stderr.contains(&format!("thresholds {}, ", s(&config))),
+        "{stderr}"
+    );
     let used = ManagerConfig::from_json_file(&results.join("tracker.json")).unwrap();
     let built_in = ManagerConfig::default();
     assert_eq!(
