@@ -51,7 +51,7 @@ fn run(cli: &Cli) -> Result<()> {
     let given_config = cli
         .tracker_config
         .as_deref()
-        .map(|path| Ok::<_, InferError>((path, ManagerConfig::from_json_file(path)?)))
+        .map(|path| ManagerConfig::from_json_file(path).map(|config| (path, config)))
         .transpose()?;
     let given = cli
         .input
@@ -76,18 +76,18 @@ fn run(cli: &Cli) -> Result<()> {
         Some(input) => input,
         None => synthetic_input(&out.join(SYNTH_DIR), &cli.seqs)?,
     };
-    write_tracker_config(&out, &config, model.as_ref())?;
+    let options = TrackOptions {
+        config,
+        mode: cli.mode,
+        skip_bad_frames: cli.skip_bad_frames,
+    };
+    write_tracker_config(&out, &options.config_for(model.as_ref()))?;
     eprintln!(
         "checkpoint {checkpoint}, mode {}, thresholds {thresholds}, {} sequence(s) from {}",
         cli.mode,
         input.sequences.len(),
         input.root.display()
     );
-    let options = TrackOptions {
-        config,
-        mode: cli.mode,
-        skip_bad_frames: cli.skip_bad_frames,
-    };
     track_and_report(&input, model.as_mut(), &options, cli.visualize, &out)
 }
 
@@ -111,14 +111,10 @@ fn thresholds(
 }
 
 /// Writes the thresholds of this run to `<out>/tracker.json`, a `--tracker-config` file that
-/// reproduces it (with the embedding length the network gives, which tracking uses).
-fn write_tracker_config(out: &Path, config: &ManagerConfig, model: &dyn FrameModel) -> Result<()> {
-    let used = ManagerConfig {
-        embedding_dim: model.embedding_dim(),
-        ..*config
-    };
+/// reproduces it.
+fn write_tracker_config(out: &Path, used: &ManagerConfig) -> Result<()> {
     let path = out.join(TRACKER_FILE);
-    let json = serde_json::to_string_pretty(&used)?;
+    let json = serde_json::to_string_pretty(used)?;
     omnitrack_data::durable::write_atomic(&path, format!("{json}\n").as_bytes())
         .with_context(|| format!("cannot write {}", path.display()))
 }

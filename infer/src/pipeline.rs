@@ -83,6 +83,15 @@ impl TrackOptions {
             skip_bad_frames: false,
         }
     }
+
+    /// The thresholds `model` is tracked with: [`config`](Self::config) with the embedding
+    /// length the model gives.
+    pub fn config_for(&self, model: &dyn FrameModel) -> ManagerConfig {
+        ManagerConfig {
+            embedding_dim: model.embedding_dim(),
+            ..self.config
+        }
+    }
 }
 
 /// What [`track_dataset`] wrote for one sequence.
@@ -116,10 +125,7 @@ pub fn track_sequence(
     options: &TrackOptions,
     observer: &mut Observer<'_>,
 ) -> Result<SequenceTracks> {
-    let config = ManagerConfig {
-        embedding_dim: model.embedding_dim(),
-        ..options.config
-    };
+    let config = options.config_for(model);
     let mut manager = TrackletManager::new(config, options.mode, f64::from(sequence.width))?;
     model.begin_sequence(sequence.width, sequence.height)?;
     let mut tracks = SequenceTracks {

@@ -24,6 +24,13 @@ fn assert_fails_naming(out: &Output, needles: &[&str]) {
     }
 }
 
+/// Asserts a success and returns its stderr.
+fn assert_succeeds(out: &Output) -> String {
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "{stderr}");
+    stderr
+}
+
 /// A data-set root with one small synthetic sequence in the MOTChallenge layout.
 fn dataset(root: &Path) -> String {
     let config = SynthConfig {
@@ -104,8 +111,7 @@ fn the_shipped_network_is_found_from_any_working_folder() {
     // The working folder has neither `runs/` nor `checkpoints/`.
     let args = ["--input", s(&data), "--out", s(&results), "--visualize"];
     let out = infer(dir.path(), &args);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
+    let stderr = assert_succeeds(&out);
     assert!(
         stderr.contains("checkpoints/small-synth (shipped, built in)"),
         "{stderr}"
@@ -223,8 +229,7 @@ fn the_thresholds_a_checkpoint_ships_apply_to_their_mode_unless_replaced() {
     let results = dir.path().join("results");
     let args = ["--input", s(&data), "--out", s(&results), "--mode", "e2e"];
     let out = infer(dir.path(), &args);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
+    let stderr = assert_succeeds(&out);
     let shipped = "thresholds checkpoints/small-synth/tracker-e2e.json (tuned for this network)";
     assert!(stderr.contains(shipped), "{stderr}");
     // The output folder records the thresholds used, as a file `--tracker-config` reads back.
@@ -239,8 +244,7 @@ fn the_thresholds_a_checkpoint_ships_apply_to_their_mode_unless_replaced() {
         dir.path(),
         &[&args[..], &["--tracker-config", s(&config)]].concat(),
     );
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
+    let stderr = assert_succeeds(&out);
     assert!(
         stderr.contains(&format!("thresholds {}, ", s(&config))),
         "{stderr}"
