@@ -52,7 +52,7 @@ fn s(p: &Path) -> &str {
 fn help_explains_every_flag() {
     let dir = tempfile::tempdir().unwrap();
     let out = infer(dir.path(), &["--help"]);
-    assert!(out.status.success());
+    assert_succeeds(&out);
     let help = String::from_utf8_lossy(&out.stdout);
     for flag in [
         "--checkpoint",

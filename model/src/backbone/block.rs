@@ -6,6 +6,8 @@ use burn::module::Initializer;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
 use burn::prelude::*;
+
+use crate::ops::conv2d::Conv2dBackend;
 use burn::tensor::activation::relu;
 
 use super::norm::{BatchNormMode, conv_norm, fold};
@@ -127,7 +129,9 @@ impl<B: Backend> ResidualBlock<B> {
             fold(&mut d.conv, &mut d.bn);
         }
     }
+}
 
+impl<B: Conv2dBackend> ResidualBlock<B> {
     /// Runs the block.
     ///
     /// # Shapes

@@ -8,6 +8,7 @@ use burn::nn::conv::Conv2d;
 use burn::prelude::*;
 
 use super::batch_stats::{batch_norm_own, batch_norm_train, channel_affine};
+use crate::ops::conv2d::{Conv2dBackend, conv2d};
 
 /// How the BatchNorm layers normalise.
 #[derive(Config, Debug, Copy, PartialEq, Eq)]
@@ -43,18 +44,18 @@ pub enum BatchNormMode {
 /// # Shapes
 /// - `x`: `[batch, in_channels, height, width]`
 /// - output: `[batch, out_channels, height', width']`, as `conv` gives
-pub(super) fn conv_norm<B: Backend>(
+pub(super) fn conv_norm<B: Conv2dBackend>(
     conv: &Conv2d<B>,
     bn: &BatchNorm<B>,
     x: Tensor<B, 4>,
     mode: BatchNormMode,
 ) -> Tensor<B, 4> {
     if mode == BatchNormMode::Folded {
-        conv.forward(x)
+        conv2d(conv, x)
     } else if mode == BatchNormMode::FrameStats || B::ad_enabled(&x.device()) {
-        norm(bn, conv.forward(x), mode)
+        norm(bn, conv2d(conv, x), mode)
     } else {
-        folded(conv, bn).forward(x)
+        conv2d(&folded(conv, bn), x)
     }
 }
 

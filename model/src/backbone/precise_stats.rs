@@ -15,6 +15,7 @@ use burn::tensor::backend::AutodiffBackend;
 
 use super::norm::BatchNormMode;
 use super::resnet::ResNet;
+use crate::ops::conv2d::Conv2dBackend;
 
 /// Replaces every BatchNorm's running mean and variance of `net` by their averages over
 /// `frames`, and returns how many frames were used. Only a network in
@@ -23,7 +24,7 @@ use super::resnet::ResNet;
 ///
 /// # Shapes
 /// - each frame: `[1, 3, H, W]` (ImageNet-normalised RGB, as the network is trained on)
-pub fn recalibrate<B: AutodiffBackend>(
+pub fn recalibrate<B: AutodiffBackend + Conv2dBackend>(
     net: &mut ResNet<B>,
     frames: impl IntoIterator<Item = Tensor<B, 4>>,
 ) -> usize {

@@ -10,6 +10,8 @@ use burn::nn::conv::Conv2d;
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
 use burn::prelude::*;
+
+use crate::ops::conv2d::Conv2dBackend;
 use burn::tensor::activation::relu;
 
 use super::block::{BlockKind, ResidualBlock, conv};
@@ -148,23 +150,6 @@ pub struct ResNet<B: Backend> {
 }
 
 impl<B: Backend> ResNet<B> {
-    /// Runs the network.
-    ///
-    /// # Shapes
-    /// - `image`: `[batch, 3, H, W]` (ImageNet-normalised RGB)
-    /// - returns `s3`: `[batch, C3, ⌈H/8⌉, ⌈W/8⌉]`, `s4`: `[batch, C4, ⌈H/16⌉, ⌈W/16⌉]`,
-    ///   `s5`: `[batch, C5, ⌈H/32⌉, ⌈W/32⌉]` with `[C3, C4, C5]` = [`ResNet::out_channels`]
-    ///   (`[512, 1024, 2048]` for the standard ResNet-50, `[128, 256, 512]` for ResNet-18/34).
-    pub fn forward(&self, image: Tensor<B, 4>) -> ResNetFeatures<B> {
-        let x = relu(conv_norm(&self.conv1, &self.bn1, image, self.norm_mode));
-        let x = self.maxpool.forward(x);
-        let x = self.run_stage(&self.layer1, x);
-        let s3 = self.run_stage(&self.layer2, x);
-        let s4 = self.run_stage(&self.layer3, s3.clone());
-        let s5 = self.run_stage(&self.layer4, s4.clone());
-        ResNetFeatures { s3, s4, s5 }
-    }
-
     /// Channels of S3, S4 and S5.
     pub fn out_channels(&self) -> [usize; 3] {
         [&self.layer2, &self.layer3, &self.layer4]
@@ -226,6 +211,25 @@ impl<B: Backend> ResNet<B> {
             &mut self.layer4,
         ];
         (&mut self.conv1, &mut self.bn1, layers.into_iter().flatten())
+    }
+}
+
+impl<B: Conv2dBackend> ResNet<B> {
+    /// Runs the network.
+    ///
+    /// # Shapes
+    /// - `image`: `[batch, 3, H, W]` (ImageNet-normalised RGB)
+    /// - returns `s3`: `[batch, C3, ⌈H/8⌉, ⌈W/8⌉]`, `s4`: `[batch, C4, ⌈H/16⌉, ⌈W/16⌉]`,
+    ///   `s5`: `[batch, C5, ⌈H/32⌉, ⌈W/32⌉]` with `[C3, C4, C5]` = [`ResNet::out_channels`]
+    ///   (`[512, 1024, 2048]` for the standard ResNet-50, `[128, 256, 512]` for ResNet-18/34).
+    pub fn forward(&self, image: Tensor<B, 4>) -> ResNetFeatures<B> {
+        let x = relu(conv_norm(&self.conv1, &self.bn1, image, self.norm_mode));
+        let x = self.maxpool.forward(x);
+        let x = self.run_stage(&self.layer1, x);
+        let s3 = self.run_stage(&self.layer2, x);
+        let s4 = self.run_stage(&self.layer3, s3.clone());
+        let s5 = self.run_stage(&self.layer4, s4.clone());
+        ResNetFeatures { s3, s4, s5 }
     }
 
     fn run_stage(&self, layer: &[ResidualBlock<B>], x: Tensor<B, 4>) -> Tensor<B, 4> {

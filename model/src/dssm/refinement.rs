@@ -18,6 +18,7 @@ use burn::prelude::*;
 use burn::tensor::activation::sigmoid;
 
 use crate::ops::bilinear_sampling::{BilinearSamplingBackend, bilinear_sample};
+use crate::ops::conv2d::{Conv2dBackend, conv2d};
 
 /// Kernel size of the deformable convolution.
 const KERNEL: usize = 3;
@@ -61,15 +62,15 @@ impl DistortionAwareRefinementConfig {
     }
 }
 
-impl<B: BilinearSamplingBackend> DistortionAwareRefinement<B> {
+impl<B: BilinearSamplingBackend + Conv2dBackend> DistortionAwareRefinement<B> {
     /// # Shapes
     /// - `cue` (D ⊙ S) and `s4`: `[batch, channels, height, width]`
     /// - output Z: `[batch, channels, height, width]`
     pub fn forward(&self, cue: Tensor<B, 4>, s4: Tensor<B, 4>) -> Tensor<B, 4> {
         let [_, _, height, width] = s4.dims();
         let limit = (height.min(width) / 4).max(1) as f32;
-        let offset = self.offset.forward(cue.clone()).clamp(-limit, limit);
-        let mask = sigmoid(self.mask.forward(cue)).mul_scalar(2.0);
+        let offset = conv2d(&self.offset, cue.clone()).clamp(-limit, limit);
+        let mask = sigmoid(conv2d(&self.mask, cue)).mul_scalar(2.0);
         self.modulated_deform_conv(s4, offset, mask)
     }
 

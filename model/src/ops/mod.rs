@@ -6,19 +6,24 @@
 //! - Eq. 6, the sampling of S4 inside the dynamic convolution `D_conv`, and the sampling of the
 //!   encoder's and decoder's deformable attention (Fig. 3) — the
 //!   [`bilinear_sampling::BilinearSamplingBackend`] op.
+//!
+//! Not from the paper: [`conv2d::Conv2dBackend`], Burn's convolution with the kernels a backend
+//! picks for a shape steered, for speed.
 
 #[cfg(feature = "cube")]
 mod atomic;
 pub mod bilinear_sampling;
+pub mod conv2d;
 mod host;
 pub mod selective_scan;
 
 use bilinear_sampling::BilinearSamplingBackend;
+use conv2d::Conv2dBackend;
 use selective_scan::SelectiveScanBackend;
 
 /// A backend with every custom op the network needs; implemented for each backend that has
 /// them all (NdArray, Flex, their `Autodiff`, and every `CubeBackend` — wgpu, CUDA — with the `wgpu` or `cuda`
 /// feature).
-pub trait TrackerBackend: SelectiveScanBackend + BilinearSamplingBackend {}
+pub trait TrackerBackend: SelectiveScanBackend + BilinearSamplingBackend + Conv2dBackend {}
 
-impl<B: SelectiveScanBackend + BilinearSamplingBackend> TrackerBackend for B {}
+impl<B: SelectiveScanBackend + BilinearSamplingBackend + Conv2dBackend> TrackerBackend for B {}
