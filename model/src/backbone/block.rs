@@ -6,11 +6,10 @@ use burn::module::Initializer;
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
 use burn::prelude::*;
-
-use crate::ops::conv2d::Conv2dBackend;
 use burn::tensor::activation::relu;
 
 use super::norm::{BatchNormMode, conv_norm, fold};
+use crate::ops::conv2d::Conv2dBackend;
 
 /// Which residual block a network is built of.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

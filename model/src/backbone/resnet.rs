@@ -10,12 +10,11 @@ use burn::nn::conv::Conv2d;
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
 use burn::prelude::*;
-
-use crate::ops::conv2d::Conv2dBackend;
 use burn::tensor::activation::relu;
 
 use super::block::{BlockKind, ResidualBlock, conv};
 use super::norm::{BatchNormMode, conv_norm, fold};
+use crate::ops::conv2d::Conv2dBackend;
 
 /// Errors building a ResNet from its configuration.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
